@@ -1,0 +1,113 @@
+"""The ``gridmerge`` Typer application and what every command shares.
+
+Commands live in :mod:`benchmarks.commands`, one module per topic, and attach
+themselves to :data:`app`. User errors (:class:`mapping.GridmergeError`) become
+one line on stderr and the error's exit code; only bugs give a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, TypeVar
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from mapping import DEFAULT_MAX_CELLS, GridmergeError, OccupancyGrid, load_map
+
+app = typer.Typer(
+    name="gridmerge",
+    help="Multi-robot occupancy-grid merging: simulate, score map quality, merge, benchmark.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+err_console = Console(stderr=True)
+T = TypeVar("T")
+
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+MaxCellsOpt = Annotated[
+    int, typer.Option("--max-cells", min=1, help="Refuse maps with more cells than this.")
+]
+ResolutionOpt = Annotated[
+    float | None,
+    typer.Option("--resolution", help="Metres per cell, for an image given without a YAML."),
+]
+
+
+def load_user_map(
+    path: Path, *, resolution_m: float | None = None, max_cells: int = DEFAULT_MAX_CELLS
+) -> OccupancyGrid:
+    """Load a map named on the command line (YAML, or image plus ``--resolution``)."""
+    return load_map(path, resolution_m=resolution_m, max_cells=max_cells)
+
+
+def emit_json(obj: dict) -> None:
+    """The ``--json`` contract: exactly one JSON object on stdout."""
+    sys.stdout.write(json.dumps(obj, allow_nan=False, default=_json_default) + "\n")
+
+
+def _json_default(obj):
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+@contextmanager
+def progress_bar(description: str, total: int | None) -> Iterator:
+    """A progress bar on a terminal's stderr; silent when stderr is not a terminal."""
+    progress = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=err_console,
+        disable=not err_console.is_terminal,
+        transient=True,
+    )
+    with progress:
+        task = progress.add_task(description, total=total)
+        yield lambda n=1: progress.advance(task, n)
+
+
+def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
+    """Iterate with a progress bar (see :func:`progress_bar`)."""
+    if total is None and hasattr(items, "__len__"):
+        total = len(items)  # type: ignore[arg-type]
+    with progress_bar(description, total) as advance:
+        for item in items:
+            yield item
+            advance()
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    err_console.print(f"gridmerge: warning: {message}", highlight=False, soft_wrap=True)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    import benchmarks.commands  # noqa: F401  (registers every command on ``app``)
+
+    warnings.showwarning = _show_warning
+    try:
+        app(args=argv, prog_name="gridmerge")
+    except GridmergeError as exc:
+        err_console.print(f"gridmerge: error: {exc}", highlight=False, soft_wrap=True, markup=False)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        err_console.print("gridmerge: interrupted")
+        sys.exit(130)

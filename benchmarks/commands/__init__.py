@@ -1,0 +1,3 @@
+"""The CLI's commands, one module per topic; importing this registers them all."""
+
+from benchmarks.commands import maps  # noqa: F401

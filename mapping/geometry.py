@@ -1,0 +1,131 @@
+"""Rigid warps, resampling and union canvases of grids.
+
+All of them are one operation: for every target cell, find the source cell
+under it. The affine that does this is composed from the two grids'
+:meth:`~mapping.grid.GridSpec.cell_affine` and the pose between their frames,
+so the project's world<->cell convention is used, never re-derived.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from mapping.grid import LOGODDS_LIMIT, GridSpec, OccupancyGrid, Pose2
+
+_IDENTITY = Pose2(0.0, 0.0, 0.0)
+
+
+def _homog(a2x3: np.ndarray) -> np.ndarray:
+    return np.vstack([a2x3, [0.0, 0.0, 1.0]])
+
+
+def target_to_source_affine(src: GridSpec, target: GridSpec, src_to_target: Pose2) -> np.ndarray:
+    """3x3 map from target (col, row) cell coordinates to source (col, row) coordinates."""
+    return (
+        np.linalg.inv(_homog(src.cell_affine()))
+        @ np.linalg.inv(Pose2(*src_to_target).matrix())
+        @ _homog(target.cell_affine())
+    )
+
+
+def downsample(grid: OccupancyGrid, resolution_m: float) -> OccupancyGrid:
+    """Coarsen a grid, class-aware: a coarse cell is occupied if any fine part is.
+
+    Otherwise it is free where free covers at least half of it, else unknown.
+    Averaging log-odds instead would erase one-cell walls. The result is trinary
+    (saturated log-odds).
+    """
+    factor = resolution_m / grid.resolution_m
+    if factor < 1.0:
+        raise ValueError(f"downsample needs a coarser resolution, got {resolution_m=} < {grid.resolution_m}")
+    h, w = grid.shape
+    shape = (max(1, math.ceil(h / factor - 1e-9)), max(1, math.ceil(w / factor - 1e-9)))
+    # Pad so the coarse grid covers the fine one exactly, then area-average each class mask.
+    ph, pw = round(shape[0] * factor), round(shape[1] * factor)
+    occ = np.zeros((ph, pw), np.float32)
+    free = np.zeros((ph, pw), np.float32)
+    occ[:h, :w] = grid.occupied
+    free[:h, :w] = grid.free
+    occ_frac = cv2.resize(occ, shape[::-1], interpolation=cv2.INTER_AREA)
+    free_frac = cv2.resize(free, shape[::-1], interpolation=cv2.INTER_AREA)
+    lo = np.zeros(shape, np.float32)
+    lo[free_frac >= 0.5] = -LOGODDS_LIMIT
+    lo[occ_frac > 1e-6] = LOGODDS_LIMIT
+    return OccupancyGrid(lo, resolution_m, grid.origin)
+
+
+def resample_onto(
+    src: OccupancyGrid,
+    target: GridSpec,
+    src_to_target: Pose2 = _IDENTITY,
+    *,
+    interpolation: str = "nearest",
+) -> OccupancyGrid:
+    """Warp ``src`` onto the ``target`` grid, given the pose of src's frame in target's frame.
+
+    Cells outside ``src`` come out unknown. A coarser target is first
+    downsampled class-aware (see :func:`downsample`), so thin walls survive.
+
+    >>> g = OccupancyGrid.from_trinary(np.array([[100, 0], [0, 0]]), 1.0)
+    >>> moved = resample_onto(g, GridSpec((2, 3), 1.0), Pose2(1.0, 0.0, 0.0))
+    >>> moved.trinary().tolist()
+    [[-1, 100, 0], [-1, 0, 0]]
+    """
+    flags = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR}.get(interpolation)
+    if flags is None:
+        raise ValueError(f"interpolation must be 'nearest' or 'linear', got {interpolation!r}")
+    if target.resolution_m > src.resolution_m * (1 + 1e-9):
+        src = downsample(src, target.resolution_m)
+    m = target_to_source_affine(src.spec, target, src_to_target)
+    # cv2 puts pixel centres at integers, our cell coordinates at +0.5.
+    shift = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
+    m_cv = np.linalg.inv(shift) @ m @ shift
+    out = cv2.warpAffine(
+        np.ascontiguousarray(src.logodds),
+        m_cv[:2],
+        (target.shape[1], target.shape[0]),
+        flags=flags | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0.0,
+    )
+    return OccupancyGrid(out, target.resolution_m, target.origin)
+
+
+def resample(grid: OccupancyGrid, resolution_m: float) -> OccupancyGrid:
+    """The same area at another resolution (same origin)."""
+    h, w = grid.shape
+    f = grid.resolution_m / resolution_m
+    spec = GridSpec(
+        (max(1, math.ceil(h * f - 1e-9)), max(1, math.ceil(w * f - 1e-9))), resolution_m, grid.origin
+    )
+    return resample_onto(grid, spec)
+
+
+def union_canvas(
+    specs: list[GridSpec], poses: list[Pose2] | None = None, *, resolution_m: float | None = None
+) -> GridSpec:
+    """The axis-aligned grid, in the common frame, that covers every grid.
+
+    ``poses[i]`` is the pose of grid i's frame in the common frame (identity by
+    default). The resolution defaults to the finest input's.
+    """
+    if not specs:
+        raise ValueError("union_canvas needs at least one grid")
+    poses = poses or [_IDENTITY] * len(specs)
+    if len(poses) != len(specs):
+        raise ValueError(f"got {len(specs)} grids but {len(poses)} poses")
+    res = resolution_m or min(s.resolution_m for s in specs)
+    corners = []
+    for spec, pose in zip(specs, poses, strict=True):
+        h, w = spec.shape
+        rc = np.array([[0, 0], [0, w], [h, 0], [h, w]], np.float64)
+        xy = spec.cell_to_world(rc)
+        corners.append((Pose2(*pose).matrix() @ np.c_[xy, np.ones(4)].T)[:2].T)
+    pts = np.concatenate(corners)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    w = max(1, math.ceil((hi[0] - lo[0]) / res - 1e-6))
+    h = max(1, math.ceil((hi[1] - lo[1]) / res - 1e-6))
+    return GridSpec((h, w), res, Pose2(float(lo[0]), float(lo[1]), 0.0))
