@@ -20,6 +20,8 @@ from mapping.grid import FREE_THRESH, OCCUPIED_THRESH, OccupancyGrid, Pose2
 SHADE_TOLERANCE = 2
 #: Below this share of observed pixels, dark (occupied) pixels count as absent.
 MIN_WALL_SHARE = 0.002
+#: Images smaller than this on a side are left alone (no frame to read the unknown grey from).
+MIN_SIDE_CELLS = 16
 
 
 @dataclass(frozen=True)
@@ -61,9 +63,9 @@ def normalize_shades(
 ) -> tuple[np.ndarray, np.ndarray, ShadeReport]:
     """Find a map's unknown grey and display-rendered walls (grey after negation, 0 = occupied).
 
-    1. The unknown grey is the dominant grey of the image's outer frame, unless
-       that is the brightest grey in use (free space reaching the border). If
-       map_server would read it as occupied or free at these thresholds, its
+    1. The unknown grey is the grey covering most of the image's outer frame,
+       unless that is the brightest grey in use (free space reaching the
+       border). If map_server would read it as free at these thresholds, its
        pixels are returned in ``unknown_mask``.
     2. If almost no pixel is dark enough to be occupied but greys darker than
        the unknown one are present, the map is display-rendered: those greys
@@ -83,12 +85,12 @@ def normalize_shades(
     hist = np.bincount(g.ravel(), minlength=256)
     unknown = _border_mode(g)
     in_use = np.flatnonzero(hist >= max(1, g.size // 1000))
-    if in_use.size and unknown >= in_use.max():
+    if unknown is None or (in_use.size and unknown >= in_use.max()):
         return out, np.zeros(g.shape, bool), ShadeReport(None, False, False)
     occ_max_pixel = 255.0 * (1.0 - occupied_thresh)  # darker than this reads occupied
     near_unknown = np.abs(g - unknown) <= SHADE_TOLERANCE
     occ_u = (255.0 - unknown) / 255.0
-    remapped = bool(occ_u > occupied_thresh or occ_u < free_thresh)
+    remapped = bool(occ_u < free_thresh)
     observed = ~near_unknown
     n_obs = int(observed.sum())
     dark = int((g < occ_max_pixel).sum())
