@@ -1,7 +1,7 @@
 """Log-odds integration of a laser scan with an inverse sensor model.
 
-Every beam is traced through the grid with Bresenham's line, vectorised over
-all beams at once: cells along a beam are observed free, the cell of a hit is
+Every beam is traced through the grid with Bresenham's line, all beams at
+once (OpenCV rasterises them in C): cells along a beam are observed free, the cell of a hit is
 observed occupied. A beam with no return (at or beyond ``range_max_m``, or
 NaN/inf) only clears space, up to ``free_limit_m``. Within one scan a cell is
 updated at most once, and occupied wins over free, so a scan's effect does not
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from mapping.grid import LOGODDS_LIMIT, GridSpec, OccupancyGrid, Pose2
@@ -66,37 +67,53 @@ def beam_endpoints(
     return xy, hit[keep]
 
 
-def trace_cells(
+def scan_window(
     spec: GridSpec, origin_xy: tuple[float, float], ends_xy: np.ndarray, hit: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Flat indices of the cells a scan observes free and occupied (unique, in-grid).
+) -> tuple[tuple[slice, slice], np.ndarray, np.ndarray] | None:
+    """The cells a scan observes, within the window of the grid that the scan spans.
 
-    Bresenham from the sensor's cell to each end cell, for all beams at once:
-    along the major axis every step is a cell; the minor coordinate is
-    ``round(t * d_minor / n)`` with halves rounded away from the start, which
-    is exactly what the integer Bresenham of :func:`trace_cells_reference` does.
+    Returns ``(grid_slices, free, hits)``: ``free`` is a uint8 bitmap (1 = observed
+    free) of the shape of ``grid[grid_slices]``, and ``hits`` the ``(row, col)``
+    window coordinates of the occupied cells (possibly repeated), never also free. None when
+    the scan misses the grid. All beams are rasterised in one ``cv2.polylines``
+    call (8-connected Bresenham in C) on a bitmap holding every endpoint, so
+    OpenCV never clips a line and each beam's cells are exactly those of
+    :func:`trace_cells_reference`.
     """
     h, w = spec.shape
     start = np.floor(spec.world_to_cell(np.asarray(origin_xy, np.float64))).astype(np.int64)
     end = np.floor(spec.world_to_cell(ends_xy)).astype(np.int64).reshape(-1, 2)
-    d = end - start  # (B, 2) as (drow, dcol)
-    n = np.abs(d).max(axis=1)  # (B,) steps per beam
-    if n.size == 0:
+    if end.shape[0] == 0:
+        return None
+    lo = np.minimum(start, end.min(axis=0))  # (row, col) of the bitmap's first cell
+    hi = np.maximum(start, end.max(axis=0))
+    win_h, win_w = (hi - lo + 1).tolist()
+    segments = np.empty((end.shape[0], 2, 2), np.int32)  # (beam, point, xy) in bitmap pixels
+    segments[:, 0] = (start - lo)[::-1]
+    segments[:, 1] = (end - lo)[:, ::-1]
+    free = np.zeros((win_h, win_w), np.uint8)
+    cv2.polylines(free, segments, isClosed=False, color=1, thickness=1, lineType=cv2.LINE_8)
+    r0, c0 = max(lo[0], 0), max(lo[1], 0)
+    r1, c1 = min(hi[0] + 1, h), min(hi[1] + 1, w)
+    if r0 >= r1 or c0 >= c1:
+        return None
+    hits = end[hit] - (r0, c0)  # in the cropped window's coordinates
+    hits = hits[(hits[:, 0] >= 0) & (hits[:, 0] < r1 - r0) & (hits[:, 1] >= 0) & (hits[:, 1] < c1 - c0)]
+    free = free[r0 - lo[0] : r1 - lo[0], c0 - lo[1] : c1 - lo[1]]
+    free[hits[:, 0], hits[:, 1]] = 0  # occupied wins within a scan
+    return np.s_[r0:r1, c0:c1], free, hits
+
+
+def trace_cells(
+    spec: GridSpec, origin_xy: tuple[float, float], ends_xy: np.ndarray, hit: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted flat indices of the cells a scan observes free and occupied (see :func:`scan_window`)."""
+    window = scan_window(spec, origin_xy, ends_xy, hit)
+    if window is None:
         return np.empty(0, np.int64), np.empty(0, np.int64)
-    t = np.arange(int(n.max()) + 1)[None, :]  # (1, T)
-    n_safe = np.maximum(n, 1)[:, None]
-    ad, sd = np.abs(d), np.sign(d)
-    rows = start[0] + sd[:, :1] * ((2 * t * ad[:, :1] + n_safe) // (2 * n_safe))  # (B, T)
-    cols = start[1] + sd[:, 1:] * ((2 * t * ad[:, 1:] + n_safe) // (2 * n_safe))  # (B, T)
-    on_beam = t <= n[:, None]
-    last = t == n[:, None]
-    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    flat = rows * w + cols
-    occ_mask = last & hit[:, None] & inside
-    free_mask = on_beam & ~(last & hit[:, None]) & inside
-    occ = np.unique(flat[occ_mask])
-    free = np.setdiff1d(np.unique(flat[free_mask]), occ, assume_unique=True)
-    return free, occ
+    (rows, cols), free, hits = window
+    flat = np.arange(spec.shape[0] * spec.shape[1]).reshape(spec.shape)[rows, cols]
+    return flat[free.view(bool)], np.unique(flat[hits[:, 0], hits[:, 1]])
 
 
 def trace_cells_reference(
@@ -107,39 +124,38 @@ def trace_cells_reference(
     r0, c0 = (int(v) for v in np.floor(spec.world_to_cell(np.asarray(origin_xy, np.float64))))
     free: set[int] = set()
     occ: set[int] = set()
-    for (r1, c1), is_hit in zip(np.floor(spec.world_to_cell(ends_xy)).astype(int), hit, strict=True):
-        cells = _bresenham(r0, c0, int(r1), int(c1))
-        for k, (r, c) in enumerate(cells):
+    ends = np.floor(spec.world_to_cell(ends_xy)).astype(int).reshape(-1, 2)
+    for (r1, c1), is_hit in zip(ends, hit, strict=True):
+        for r, c in _bresenham(r0, c0, int(r1), int(c1)):
             if 0 <= r < h and 0 <= c < w:
-                (occ if (is_hit and k == len(cells) - 1) else free).add(r * w + c)
-    occ_arr = np.array(sorted(occ), np.int64)
-    return np.array(sorted(free - occ), np.int64), occ_arr
+                free.add(r * w + c)
+        if is_hit and 0 <= r1 < h and 0 <= c1 < w:
+            occ.add(int(r1) * w + int(c1))
+    return np.array(sorted(free - occ), np.int64), np.array(sorted(occ), np.int64)
 
 
 def _bresenham(r0: int, c0: int, r1: int, c1: int) -> list[tuple[int, int]]:
-    """Integer Bresenham stepping the major axis, error term in half-cells."""
-    dr, dc = abs(r1 - r0), abs(c1 - c0)
-    sr, sc = (1 if r1 > r0 else -1), (1 if c1 > c0 else -1)
-    n = max(dr, dc)
-    cells = [(r0, c0)]
-    if n == 0:
-        return cells
-    major_r = dr >= dc
-    minor = dc if major_r else dr
-    err = n  # 2 * fractional part offset by one half, in units of 1 / (2n)
-    r, c, off = r0, c0, 0
-    for _ in range(n):
-        err += 2 * minor
-        while err >= 2 * n:
-            err -= 2 * n
-            off += 1
-        if major_r:
-            r += sr
-            c = c0 + sc * off
+    """8-connected Bresenham with OpenCV's conventions (drawn left to right, step on err < 0)."""
+    x0, y0, x1, y1 = c0, r0, c1, r1
+    if x1 < x0:
+        x0, y0, x1, y1 = x1, y1, x0, y0
+    dx, dy = x1 - x0, abs(y1 - y0)
+    sy = -1 if y1 < y0 else 1
+    y_major = dy > dx
+    major, minor = (dy, dx) if y_major else (dx, dy)
+    err = major - 2 * minor
+    x, y = x0, y0
+    cells = []
+    for _ in range(major + 1):
+        cells.append((y, x))
+        step_minor = err < 0
+        err += -2 * minor + (2 * major if step_minor else 0)
+        if y_major:
+            y += sy
+            x += int(step_minor)
         else:
-            c += sc
-            r = r0 + sr * off
-        cells.append((r, c))
+            x += 1
+            y += sy * int(step_minor)
     return cells
 
 
@@ -156,13 +172,21 @@ def integrate_scan_into(
     model: InverseSensorModel = InverseSensorModel(),
 ) -> None:
     """Integrate one scan into a writable float32 log-odds array, in place (the hot path)."""
-    if logodds.shape != spec.shape:
-        raise ValueError(f"logodds shape {logodds.shape} does not match grid {spec.shape}")
+    if logodds.shape != spec.shape or logodds.dtype != np.float32:
+        raise ValueError(
+            f"need float32 logodds of the grid's shape {spec.shape}, got {logodds.dtype} {logodds.shape}"
+        )
     ends, hit = beam_endpoints(ranges_m, angles_rad, sensor_pose, range_min_m, range_max_m, free_limit_m)
-    free, occ = trace_cells(spec, (sensor_pose.x, sensor_pose.y), ends, hit)
-    flat = logodds.reshape(-1)
-    flat[free] = np.maximum(flat[free] + model.logodds_free, model.logodds_min)
-    flat[occ] = np.minimum(flat[occ] + model.logodds_occ, model.logodds_max)
+    window = scan_window(spec, (sensor_pose.x, sensor_pose.y), ends, hit)
+    if window is None:
+        return
+    slices, free, hits = window
+    view = logodds[slices]  # cv2 updates this view of ``logodds`` in place
+    cv2.add(view, model.logodds_free, dst=view, mask=free)
+    cv2.max(view, model.logodds_min, dst=view)  # a no-op for cells already within bounds
+    rr, cc = hits[:, 0], hits[:, 1]
+    # Repeated hits assign the same value, computed from the pre-scan cells: one update each.
+    view[rr, cc] = np.minimum(view[rr, cc] + np.float32(model.logodds_occ), np.float32(model.logodds_max))
 
 
 def integrate_scan(

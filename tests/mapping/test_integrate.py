@@ -68,3 +68,31 @@ def test_cell_updated_once_per_scan_and_occupied_wins():
     model = InverseSensorModel()
     assert out.logodds[2, 0] == pytest.approx(model.logodds_free)
     assert out.logodds[2, 1] == pytest.approx(model.logodds_occ)
+    twice = integrate_scan(
+        g, np.array([3.0, 3.0]), np.array([0.0, 0.01]), pose, range_min_m=0.1, range_max_m=8.0
+    )
+    assert twice.logodds[2, 3] == pytest.approx(model.logodds_occ)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_integration_applies_the_reference_cells(seed):
+    """Each observed cell changes by exactly one increment per scan, then clamps."""
+    rng = np.random.default_rng(100 + seed)
+    spec, pose, ranges, angles = _random_case(rng)
+    model = InverseSensorModel(logodds_occ=0.85, logodds_free=-0.4, logodds_min=-1.0, logodds_max=1.0)
+    start = rng.uniform(-1.2, 1.2, spec.shape).astype(np.float32).clip(-1, 1)
+    got = integrate_scan(
+        OccupancyGrid(start, spec.resolution_m, spec.origin),
+        ranges,
+        angles,
+        pose,
+        range_min_m=0.05,
+        range_max_m=6.0,
+        model=model,
+    ).logodds
+    ends, hit = beam_endpoints(ranges, angles, pose, 0.05, 6.0)
+    free, occ = trace_cells_reference(spec, (pose.x, pose.y), ends, hit)
+    want = start.copy().reshape(-1)
+    want[free] = np.maximum(want[free] - 0.4, -1.0)
+    want[occ] = np.minimum(want[occ] + 0.85, 1.0)
+    assert np.allclose(got.reshape(-1), want, atol=1e-6)
