@@ -1,0 +1,123 @@
+"""The laser: its parameters, the pymunk reference ray cast, and the fast raster ray cast.
+
+The reference casts each beam with ``Space.segment_query_first``, skipping the
+robot's own shape through its ``ShapeFilter`` group. The fast cast samples all
+beams at once on a raster of the world with ``cv2.remap`` (nearest cell, half a
+cell apart along each beam) and takes the first occupied sample, so its cost is
+beams x samples and does not depend on the world's size. ``tests/sim`` checks
+it against the reference: median error <= 1 cell, >= 97 % of beams within 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import pymunk
+
+from mapping import ConfigError, GridSpec, Pose2
+
+
+@dataclass(frozen=True)
+class LaserConfig:
+    """A planar laser scanner. Beams are spread evenly over ``fov_rad``, centred on the heading.
+
+    A full circle (``fov_rad`` = 2 pi) has no duplicated end beam. A reading
+    at or beyond ``range_max_m`` (``inf``) means no return.
+    """
+
+    beams: int = 360
+    fov_rad: float = 2 * math.pi
+    range_min_m: float = 0.1
+    range_max_m: float = 8.0
+    rate_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.beams, int | np.integer) or not 1 <= self.beams <= 8192:
+            raise ConfigError(f"laser beams must be an integer in 1..8192, got beams={self.beams!r}")
+        if not 0 < self.fov_rad <= 2 * math.pi + 1e-9:
+            raise ConfigError(f"laser fov_rad must be in (0, 2*pi], got fov_rad={self.fov_rad!r}")
+        if not 0 <= self.range_min_m < self.range_max_m <= 100:
+            raise ConfigError(
+                f"need 0 <= range_min_m < range_max_m <= 100, got {self.range_min_m=}, {self.range_max_m=}"
+            )
+        if not 0 < self.rate_hz <= 100:
+            raise ConfigError(f"laser rate_hz must be in (0, 100], got rate_hz={self.rate_hz!r}")
+
+    def angles(self) -> np.ndarray:
+        """Beam angles (radians, robot frame), ``(beams,)`` float64."""
+        full = self.fov_rad >= 2 * math.pi - 1e-9
+        if self.beams == 1:
+            return np.zeros(1)
+        if full:
+            return -math.pi + np.arange(self.beams) * (2 * math.pi / self.beams)
+        return np.linspace(-self.fov_rad / 2, self.fov_rad / 2, self.beams)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def cast_reference(
+    space: pymunk.Space,
+    pose: Pose2,
+    angles_rad: np.ndarray,
+    laser: LaserConfig,
+    shape_filter: pymunk.ShapeFilter | None = None,
+) -> np.ndarray:
+    """Ranges by pymunk ``segment_query_first``, one beam at a time (``inf`` = no return)."""
+    flt = shape_filter or pymunk.ShapeFilter()
+    out = np.full(len(angles_rad), np.inf)
+    x, y = pose.x, pose.y
+    for i, a in enumerate(np.asarray(angles_rad, np.float64) + pose.yaw):
+        end = (x + laser.range_max_m * math.cos(a), y + laser.range_max_m * math.sin(a))
+        hit = space.segment_query_first((x, y), end, 0.0, flt)
+        if hit is not None:
+            out[i] = hit.alpha * laser.range_max_m
+    return out
+
+
+class RasterCaster:
+    """The fast ray cast on a boolean occupancy raster of the world (ROS layout).
+
+    Parameters
+    ----------
+    occupied
+        ``(H, W)`` bool raster of the static geometry on ``spec``.
+    spec
+        Its grid (axis-aligned: ``spec.origin.yaw`` must be 0).
+    laser
+        The scanner; samples run from ``range_min_m`` to ``range_max_m`` every ``step_cells`` cells.
+    """
+
+    def __init__(self, occupied: np.ndarray, spec: GridSpec, laser: LaserConfig, *, step_cells: float = 0.5):
+        if abs(spec.origin.yaw) > 1e-12:
+            raise ValueError("RasterCaster needs an axis-aligned grid")
+        self.spec = spec
+        self.laser = laser
+        self.raster = np.ascontiguousarray(occupied, np.uint8)
+        self.step_m = step_cells * spec.resolution_m
+        n = max(1, math.ceil((laser.range_max_m - laser.range_min_m) / self.step_m))
+        self.radii = (laser.range_min_m + self.step_m * (np.arange(n) + 1)).astype(np.float64)
+        self._ranges = np.where(self.radii < laser.range_max_m, self.radii - 0.5 * self.step_m, np.inf)
+
+    def cast(self, pose: Pose2, angles_rad: np.ndarray, raster: np.ndarray | None = None) -> np.ndarray:
+        """Ranges ``(B,)`` for beams at ``angles_rad`` (robot frame) from ``pose`` (``inf`` = no return).
+
+        ``raster`` overrides the static one (for instance with other robots drawn in).
+        """
+        spec = self.spec
+        theta = np.asarray(angles_rad, np.float64) + pose.yaw
+        inv = 1.0 / spec.resolution_m
+        # cv2 samples pixel centres at integer coordinates; cell (r, c) is centred at (c, r) there.
+        cx = (pose.x - spec.origin.x) * inv - 0.5
+        cy = (pose.y - spec.origin.y) * inv - 0.5
+        rr = self.radii * inv
+        map_x = (cx + np.cos(theta)[:, None] * rr[None, :]).astype(np.float32)
+        map_y = (cy + np.sin(theta)[:, None] * rr[None, :]).astype(np.float32)
+        src = self.raster if raster is None else raster
+        hits = cv2.remap(src, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        first = hits.argmax(axis=1)
+        has = hits[np.arange(len(theta)), first] > 0
+        return np.where(has, self._ranges[first], np.inf)

@@ -1,0 +1,212 @@
+"""Controlled noise: what corrupts a robot's scans and its pose estimate, set by one scalar level.
+
+A :class:`NoiseProfile` holds every component; :meth:`NoiseProfile.from_level`
+sets all of them from ``level`` in [0, 1] by linear interpolation between the
+presets in :data:`PRESETS` (the table in ``docs/sim.md``). Level 0 is a perfect
+sensor and perfect odometry, so the map differs from the truth only by
+rasterisation.
+
+The estimated pose follows the odometry motion model of *Probabilistic
+Robotics* (Table 5.6): each odometry step of true motion ``(rot1, trans, rot2)``
+is corrupted with variances ``a1 rot^2 + a2 trans^2`` (rotations) and
+``a3 trans^2 + a4 (rot1^2 + rot2^2)`` (translation), one step every
+:data:`ODOM_PERIOD_S` whatever the laser rate, so a level means the same drift
+at every rate. A slow systematic heading bias (rad per metre driven, its sign
+drawn per robot) bends long walls, and pose jumps (a Poisson process) shift and
+turn the estimate at once, the way a failed loop closure leaves a broken map.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from mapping import ConfigError, Pose2, wrap_angle
+
+#: Odometry is corrupted in steps of this many seconds (10 Hz).
+ODOM_PERIOD_S = 0.1
+
+_COMPONENTS = (
+    "range_sigma_m",
+    "range_sigma_rel",
+    "angle_sigma_rad",
+    "dropout_prob",
+    "spurious_prob",
+    "odom_alpha1",
+    "odom_alpha2",
+    "odom_alpha3",
+    "odom_alpha4",
+    "heading_bias_rad_per_m",
+    "jump_rate_hz",
+    "jump_sigma_m",
+    "jump_sigma_rad",
+)
+
+#: Presets: component -> values at levels 0, 0.25, 0.5, 0.75 and 1 (interpolated linearly between).
+PRESET_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
+PRESETS: dict[str, tuple[float, float, float, float, float]] = {
+    "range_sigma_m": (0.0, 0.01, 0.03, 0.05, 0.08),
+    "range_sigma_rel": (0.0, 0.005, 0.01, 0.02, 0.03),
+    "angle_sigma_rad": (0.0, 0.002, 0.005, 0.01, 0.015),
+    "dropout_prob": (0.0, 0.02, 0.05, 0.10, 0.15),
+    "spurious_prob": (0.0, 0.003, 0.01, 0.02, 0.035),
+    "odom_alpha1": (0.0, 0.002, 0.01, 0.03, 0.06),
+    "odom_alpha2": (0.0, 0.0005, 0.002, 0.005, 0.01),
+    "odom_alpha3": (0.0, 0.002, 0.01, 0.03, 0.06),
+    "odom_alpha4": (0.0, 0.0005, 0.002, 0.005, 0.01),
+    "heading_bias_rad_per_m": (0.0, 0.001, 0.004, 0.008, 0.014),
+    "jump_rate_hz": (0.0, 0.0, 0.02, 0.04, 0.07),
+    "jump_sigma_m": (0.0, 0.0, 0.25, 0.4, 0.6),
+    "jump_sigma_rad": (0.0, 0.0, 0.08, 0.15, 0.25),
+}
+
+
+@dataclass(frozen=True)
+class NoiseProfile:
+    """Every noise component of one robot (SI units; probabilities per beam, rates per second).
+
+    >>> NoiseProfile.from_level(0.0) == NoiseProfile()
+    True
+    >>> NoiseProfile.from_level(1.0).dropout_prob
+    0.15
+    """
+
+    range_sigma_m: float = 0.0  #: constant part of the range noise sigma
+    range_sigma_rel: float = 0.0  #: proportional part (sigma per metre of range)
+    angle_sigma_rad: float = 0.0  #: beam direction noise
+    dropout_prob: float = 0.0  #: a beam returns max range (no return)
+    spurious_prob: float = 0.0  #: a beam returns a short range, uniform before the true one
+    odom_alpha1: float = 0.0  #: rotation variance per rotation^2
+    odom_alpha2: float = 0.0  #: rotation variance per translation^2 (rad^2 / m^2)
+    odom_alpha3: float = 0.0  #: translation variance per translation^2
+    odom_alpha4: float = 0.0  #: translation variance per rotation^2 (m^2 / rad^2)
+    heading_bias_rad_per_m: float = 0.0  #: systematic heading drift, sign drawn per robot
+    jump_rate_hz: float = 0.0  #: pose jumps per second
+    jump_sigma_m: float = 0.0  #: jump translation sigma, per axis
+    jump_sigma_rad: float = 0.0  #: jump rotation sigma
+    level: float | None = None  #: the level this came from, if any
+
+    def __post_init__(self) -> None:
+        for name in _COMPONENTS:
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"noise {name} must be a finite number >= 0, got {name}={v!r}")
+        for name in ("dropout_prob", "spurious_prob"):
+            if getattr(self, name) > 1:
+                raise ConfigError(f"noise {name} must be <= 1, got {name}={getattr(self, name)!r}")
+
+    @classmethod
+    def from_level(cls, level: float) -> NoiseProfile:
+        """All components from one scalar in [0, 1] (see :data:`PRESETS`)."""
+        lv = check_level(level)
+        vals = {k: float(np.interp(lv, PRESET_LEVELS, v)) for k, v in PRESETS.items()}
+        return cls(**vals, level=lv)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def is_zero(self) -> bool:
+        return all(getattr(self, f.name) == 0 for f in fields(self) if f.name != "level")
+
+
+def check_level(level) -> float:
+    """A noise level as a float in [0, 1], or a :class:`mapping.ConfigError` quoting it."""
+    try:
+        lv = float(level)
+    except (TypeError, ValueError):
+        raise ConfigError(f"noise level must be a number in [0, 1], got {level!r}") from None
+    if not (math.isfinite(lv) and 0.0 <= lv <= 1.0):
+        raise ConfigError(f"noise level must lie in [0, 1], got {level!r}")
+    return lv
+
+
+class ScanNoise:
+    """Corrupts true ranges: angle jitter (applied before casting), range noise, dropouts, spurious hits."""
+
+    def __init__(
+        self, profile: NoiseProfile, rng: np.random.Generator, laser_range_min: float, laser_range_max: float
+    ) -> None:
+        self.p = profile
+        self.rng = rng
+        self.rmin, self.rmax = laser_range_min, laser_range_max
+
+    def jitter(self, angles: np.ndarray) -> np.ndarray:
+        """The directions the beams really take (the scan reports the nominal ones)."""
+        if self.p.angle_sigma_rad == 0:
+            return angles
+        return angles + self.rng.normal(0.0, self.p.angle_sigma_rad, len(angles))
+
+    def corrupt(self, ranges: np.ndarray) -> np.ndarray:
+        p, rng = self.p, self.rng
+        r = ranges.copy()
+        hit = np.isfinite(r)
+        if p.range_sigma_m or p.range_sigma_rel:
+            sig = p.range_sigma_m + p.range_sigma_rel * np.where(hit, r, 0.0)
+            r = np.where(hit, r + rng.normal(0.0, 1.0, len(r)) * sig, r)
+        if p.spurious_prob:
+            spur = rng.random(len(r)) < p.spurious_prob
+            upper = np.minimum(np.where(hit, r, self.rmax), self.rmax)
+            short = self.rmin + rng.random(len(r)) * np.maximum(upper - self.rmin, 0.0)
+            r = np.where(spur, short, r)
+        if p.dropout_prob:
+            r = np.where(rng.random(len(r)) < p.dropout_prob, np.inf, r)
+        return np.maximum(r, self.rmin)
+
+
+class Odometry:
+    """The pose estimate in the robot's own map frame, fed with true motion, corrupted as documented."""
+
+    def __init__(self, profile: NoiseProfile, rng: np.random.Generator, true_start: Pose2) -> None:
+        self.p = profile
+        self.rng = rng
+        self.est = Pose2(0.0, 0.0, 0.0)
+        self._last_true = true_start
+        self._bias = profile.heading_bias_rad_per_m * (1.0 if rng.random() < 0.5 else -1.0)
+        self.jumps = 0
+
+    def peek(self, true_pose: Pose2) -> Pose2:
+        """The estimate now: the last one moved by the (uncorrupted) true motion since that update."""
+        return self.est.compose(self._last_true.inverse().compose(true_pose))
+
+    def update(self, true_pose: Pose2) -> Pose2:
+        """Advance by the true motion since the last update (one odometry step)."""
+        p = self.p
+        prev = self._last_true
+        self._last_true = true_pose
+        dx, dy = true_pose.x - prev.x, true_pose.y - prev.y
+        trans = math.hypot(dx, dy)
+        rot1 = wrap_angle(math.atan2(dy, dx) - prev.yaw) if trans > 1e-3 else 0.0
+        # Backing up: treat as reversed translation so rot1 stays small.
+        if abs(rot1) > math.pi / 2:
+            rot1 = wrap_angle(rot1 + math.pi)
+            trans = -trans
+        rot2 = wrap_angle(true_pose.yaw - prev.yaw - rot1)
+        if not p.is_zero:
+            n = self.rng.normal(0.0, 1.0, 3)
+            t2 = trans * trans
+            rot1 -= n[0] * math.sqrt(p.odom_alpha1 * rot1 * rot1 + p.odom_alpha2 * t2)
+            trans -= n[1] * math.sqrt(p.odom_alpha3 * t2 + p.odom_alpha4 * (rot1 * rot1 + rot2 * rot2))
+            rot2 -= n[2] * math.sqrt(p.odom_alpha1 * rot2 * rot2 + p.odom_alpha2 * t2)
+            rot2 += self._bias * abs(trans)
+        e = self.est
+        yaw1 = e.yaw + rot1
+        self.est = Pose2(e.x + trans * math.cos(yaw1), e.y + trans * math.sin(yaw1), wrap_angle(yaw1 + rot2))
+        return self.est
+
+    def maybe_jump(self, dt_s: float) -> bool:
+        """A pose jump with probability ``rate * dt``: the estimate shifts and turns at once."""
+        p = self.p
+        if p.jump_rate_hz <= 0 or self.rng.random() >= p.jump_rate_hz * dt_s:
+            return False
+        n = self.rng.normal(0.0, 1.0, 3)
+        e = self.est
+        self.est = Pose2(
+            e.x + n[0] * p.jump_sigma_m,
+            e.y + n[1] * p.jump_sigma_m,
+            wrap_angle(e.yaw + n[2] * p.jump_sigma_rad),
+        )
+        self.jumps += 1
+        return True
