@@ -1,0 +1,111 @@
+"""Where trials run: in this process, on a local process pool, or on a Ray cluster.
+
+All three yield ``(item, result)`` pairs as work finishes, in whatever order
+it finishes; callers must not depend on that order (the result store sorts).
+Only the calling process writes files, so no two workers ever race on one.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import TypeVar
+
+from mapping import ConfigError
+
+T = TypeVar("T")
+R = TypeVar("R")
+EXECUTORS = ("local", "ray")
+
+
+def _init_worker() -> None:
+    """One BLAS/torch thread per worker process: the pool already uses every core."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a hard dependency
+        pass
+
+
+def check_executor(executor: str, address: str | None = None) -> None:
+    """Fail before any work when the executor is unknown or its extra is not installed."""
+    if executor not in EXECUTORS:
+        raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    if executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ConfigError(
+                "--executor ray needs the 'cluster' extra: python -m pip install -e '.[cluster]'"
+            ) from None
+    elif address is not None:
+        raise ConfigError("--address is only meaningful with --executor ray")
+
+
+def run_all(
+    fn: Callable[[T], R],
+    items: Iterable[T],
+    *,
+    executor: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+) -> Iterator[tuple[T, R]]:
+    """Apply ``fn`` to every item, yielding ``(item, fn(item))`` as each one finishes.
+
+    ``fn`` must be a picklable module-level function. ``workers == 1`` with the
+    local executor runs in this process (no pool), which is also the easiest to debug.
+    """
+    check_executor(executor, address)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    items = list(items)
+    if executor == "ray":
+        yield from _run_ray(fn, items, workers=workers, address=address)
+    elif workers == 1:
+        for item in items:
+            yield item, fn(item)
+    else:
+        yield from _run_pool(fn, items, workers=workers)
+
+
+def _run_pool(fn, items, *, workers: int):
+    # spawn, not fork: torch and OpenCV keep threads that a fork would copy in a bad state.
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+        pending = {pool.submit(fn, item): item for item in items}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield pending.pop(fut), fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def _run_ray(fn, items, *, workers: int, address: str | None):
+    import ray
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
+        ray.init(log_to_driver=False, configure_logging=False, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_call)
+        refs = {remote.remote(fn, item): item for item in items}
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            for ref in done:
+                yield refs.pop(ref), ray.get(ref)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _ray_call(fn, item):
+    _init_worker()
+    return fn(item)

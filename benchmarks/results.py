@@ -1,0 +1,126 @@
+"""The benchmark's result table: resumable, atomically written, in a canonical order.
+
+``trials.csv`` holds one row per trial and merge rule. The file is rewritten
+atomically after every finished trial, so a kill at any moment leaves either
+the table before that trial or the table after it: never a torn row, never a
+duplicate. On resume, trials whose rows are present are skipped; the final
+table is sorted by trial index and rule, so it does not depend on which
+worker finished first. ``bench.json`` records the configuration, and a rerun
+into a folder made with another configuration is refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+from mapping import ConfigError, atomic_write_bytes
+
+METHODS = ("naive", "max", "weighted", "reject", "oracle")
+COLUMNS = (
+    "trial",
+    "index",
+    "scenario",
+    "world",
+    "world_seed",
+    "seed",
+    "noise_levels",
+    "method",
+    "psi_masked_cells",
+    "psi_masked_m",
+    "psi_cells",
+    "psi_m",
+    "omega",
+    "input_psi_masked_cells",
+    "input_quality",
+    "time_s",
+)
+#: Columns that measure the machine, not the result; excluded when comparing runs.
+TIMING_COLUMNS = ("time_s",)
+
+
+def _encode(rows: list[dict]) -> bytes:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue().encode("utf-8")
+
+
+def _sort_key(row: dict) -> tuple[int, int]:
+    return int(row["index"]), METHODS.index(row["method"]) if row["method"] in METHODS else len(METHODS)
+
+
+class ResultStore:
+    """``DIR/trials.csv`` and ``DIR/bench.json``; the only writer of either."""
+
+    def __init__(self, out_dir: Path, config: dict) -> None:
+        self.out_dir = Path(out_dir)
+        self.csv_path = self.out_dir / "trials.csv"
+        self.config_path = self.out_dir / "bench.json"
+        self._check_config(config)
+        self.rows: list[dict] = self._read() if self.csv_path.exists() else []
+
+    def _check_config(self, config: dict) -> None:
+        if self.config_path.exists():
+            try:
+                old = json.loads(self.config_path.read_text())
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"unreadable benchmark config: {exc}", path=self.config_path) from None
+            if old != config:
+                diff = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
+                raise ConfigError(
+                    f"this folder holds results of another configuration (differs in {', '.join(diff)}); "
+                    "use another --out, or --fresh to start over",
+                    path=self.config_path,
+                )
+        else:
+            atomic_write_bytes(
+                self.config_path, (json.dumps(config, indent=2, sort_keys=True) + "\n").encode()
+            )
+
+    def _read(self) -> list[dict]:
+        try:
+            with self.csv_path.open(newline="", encoding="utf-8") as fh:
+                reader = csv.DictReader(fh)
+                if tuple(reader.fieldnames or ()) != COLUMNS:
+                    raise ConfigError(
+                        f"unexpected columns {reader.fieldnames}; not a gridmerge trials table",
+                        path=self.csv_path,
+                    )
+                return list(reader)
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            raise ConfigError(f"unreadable trials table: {exc}", path=self.csv_path) from None
+
+    @property
+    def done(self) -> set[str]:
+        return {row["trial"] for row in self.rows}
+
+    def add_trial(self, rows: Iterable[dict]) -> None:
+        """Add one finished trial's rows and rewrite the table atomically."""
+        rows = [{k: row[k] for k in COLUMNS} for row in rows]
+        keys = {row["trial"] for row in rows}
+        if keys & self.done:
+            raise AssertionError(f"trial {sorted(keys & self.done)} recorded twice")
+        self.rows.extend(rows)
+        self.rows.sort(key=_sort_key)
+        atomic_write_bytes(self.csv_path, _encode(self.rows))
+
+
+def read_rows(csv_path: Path) -> list[dict]:
+    """The rows of a trials table, numbers parsed (for the summary and plots)."""
+    with Path(csv_path).open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:
+        for k in ("psi_masked_cells", "psi_masked_m", "psi_cells", "psi_m", "omega", "time_s"):
+            row[k] = float(row[k])
+        row["index"] = int(row["index"])
+        row["noise"] = tuple(float(v) for v in row["noise_levels"].split(";"))
+        row["inputs_psi"] = tuple(float(v) for v in row["input_psi_masked_cells"].split(";"))
+        row["inputs_quality"] = tuple(
+            float("nan") if v == "" else float(v) for v in row["input_quality"].split(";")
+        )
+    return rows

@@ -1,0 +1,122 @@
+"""Benchmark plumbing: scenario expansion, executors, the resumable result store, the summary."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks.executors import check_executor, run_all
+from benchmarks.results import COLUMNS, ResultStore, read_rows
+from benchmarks.scenarios import EVAL_SEED_BASE, expand, get_preset, get_scenario
+from benchmarks.summary import bootstrap_ci, paired_p_value, summarise, to_markdown
+from mapping import ConfigError
+
+
+def test_unknown_ids_list_the_valid_ones():
+    with pytest.raises(ConfigError, match="did you mean 'hetero-pair-v0'.*homo-pair-v0"):
+        get_scenario("hetero-pair-v1")
+    with pytest.raises(ConfigError, match="quick"):
+        get_preset("quik")
+
+
+def test_expansion_is_deterministic_and_uses_evaluation_seeds():
+    a = expand(get_preset("quick"), master_seed=3)
+    assert a == expand(get_preset("quick"), master_seed=3)
+    assert a != expand(get_preset("quick"), master_seed=4)
+    assert len({s.key for s in a}) == len(a) == 3 * 3 * get_preset("quick").trials_per_world
+    assert all(s.world_seed >= EVAL_SEED_BASE and s.seed >= EVAL_SEED_BASE for s in a)
+    assert {s.world for s in a} == {"office-v0", "warehouse-v0", "cave-v0"}
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_local_pool_gives_the_same_results_as_inline():
+    inline = dict(run_all(_square, range(6), workers=1))
+    pooled = dict(run_all(_square, range(6), workers=2))
+    assert inline == pooled == {i: i * i for i in range(6)}
+
+
+def test_executor_errors():
+    with pytest.raises(ConfigError, match="unknown executor"):
+        check_executor("dask")
+    with pytest.raises(ConfigError, match="only meaningful"):
+        check_executor("local", "ray://x:1")
+    with pytest.raises(ConfigError, match="workers"):
+        list(run_all(_square, [1], workers=0))
+
+
+def test_ray_executor_agrees_with_local():
+    pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
+    # A stdlib function: Ray workers cannot import pytest's test modules.
+    local = dict(run_all(math.factorial, range(5), workers=1))
+    assert dict(run_all(math.factorial, range(5), executor="ray", workers=2)) == local
+
+
+def _rows(index: int, psi: dict[str, float]) -> list[dict]:
+    return [
+        {
+            "trial": f"s/w/{index}",
+            "index": index,
+            "scenario": "s",
+            "world": "w",
+            "world_seed": 1,
+            "seed": 2,
+            "noise_levels": "0.1;0.9",
+            "method": m,
+            "psi_masked_cells": v,
+            "psi_masked_m": v * 0.05,
+            "psi_cells": v,
+            "psi_m": v * 0.05,
+            "omega": 0.9,
+            "input_psi_masked_cells": "1.0;3.0",
+            "input_quality": "0.8;0.3",
+            "time_s": 0.1,
+        }
+        for m, v in psi.items()
+    ]
+
+
+def test_store_is_resumable_sorted_and_refuses_duplicates(tmp_path):
+    store = ResultStore(tmp_path, {"preset": "smoke"})
+    store.add_trial(_rows(1, {"weighted": 1.0, "naive": 2.0}))
+    store.add_trial(_rows(0, {"naive": 2.5, "weighted": 1.5}))
+    again = ResultStore(tmp_path, {"preset": "smoke"})
+    assert again.done == {"s/w/0", "s/w/1"}
+    assert [(r["index"], r["method"]) for r in again.rows] == [
+        ("0", "naive"),
+        ("0", "weighted"),
+        ("1", "naive"),
+        ("1", "weighted"),
+    ]
+    with pytest.raises(AssertionError, match="twice"):
+        again.add_trial(_rows(1, {"naive": 2.0}))
+    assert (tmp_path / "trials.csv").read_text().splitlines()[0] == ",".join(COLUMNS)
+    with pytest.raises(ConfigError, match="another configuration"):
+        ResultStore(tmp_path, {"preset": "quick"})
+
+
+def test_summary_statistics(tmp_path):
+    store = ResultStore(tmp_path, {})
+    for i in range(8):
+        store.add_trial(_rows(i, {"naive": 2.0 + 0.1 * i, "weighted": 1.0 + 0.1 * i}))
+    summary = summarise(read_rows(tmp_path / "trials.csv"))
+    naive, weighted = summary["s"]
+    assert weighted["delta_vs_naive"] == pytest.approx((1.35 / 2.35) - 1)
+    assert weighted["win_rate_vs_naive"] == 1.0
+    # The better input has ψ 1.0: only weighted's first trial (ψ 1.0) is no worse than it.
+    assert weighted["no_degradation"] == 1 / 8 and naive["no_degradation"] == 0.0
+    assert weighted["p_vs_naive"] < 0.05
+    assert weighted["ci_lo"] <= weighted["psi_mean"] <= weighted["ci_hi"]
+    md = to_markdown(summary)
+    assert "| weighted | 1.350 |" in md and md == to_markdown(summarise(read_rows(tmp_path / "trials.csv")))
+
+
+def test_bootstrap_and_paired_test_edge_cases():
+    lo, hi = bootstrap_ci(np.array([0.0, 10.0] * 10))
+    assert 2 < lo < 5 < hi < 8
+    assert paired_p_value(np.ones(5), np.ones(5)) == 1.0
+    assert not math.isnan(paired_p_value(np.arange(6.0), np.arange(6.0) + [0, 0, 1, 0, 2, 1]))
