@@ -1,0 +1,440 @@
+"""Alignment of two maps from their contents alone, with a confidence that every estimate carries.
+
+The answer is always the pose of map B's frame in map A's frame (the frames
+of the YAML origins). Two estimators are registered:
+
+* ``orb-v0`` / ``sift-v0``: the baseline of ROS ``multirobot_map_merge``:
+  OpenCV features on the map images, ratio-tested matches and RANSAC with
+  ``estimateAffinePartial2D``; the scale is dropped (maps share a metric).
+* ``sweep-v0`` (the default): an exhaustive, coarse-to-fine search. At a
+  coarse resolution every rotation (1 degree apart) is tried and, for each,
+  every translation at once by FFT cross-correlation of the class masks
+  (occupied on occupied agrees, occupied on free conflicts). The best
+  rotation peaks, plus the feature baseline's answer, are refined down a
+  resolution pyramid by minimising a symmetric robust chamfer cost between
+  the two maps' occupied cells. Unlike features, walls drawn at slightly
+  different thickness or with different noise by different SLAM systems still
+  correlate, which is where feature matching fails.
+
+Whatever found the pose, :func:`verify` scores it the same way: the share of
+occupied cells in the overlap that lie within ``radius_cells`` of an occupied
+cell of the other map, discounted when the overlap holds too small a share of
+the maps' walls and when another, different pose explains the maps almost as
+well. That is the ``confidence``; below a threshold :func:`check_confidence`
+raises :class:`AlignmentRefused` (exit code 3), because a silently wrong merge
+is the worst outcome.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import scipy.fft
+import scipy.optimize
+
+from mapping import (
+    GridmergeError,
+    GridSpec,
+    MapValueError,
+    OccupancyGrid,
+    Pose2,
+    crop_unknown,
+    resample,
+    resample_onto,
+    union_canvas,
+    wrap_angle,
+)
+
+#: Refuse alignments whose confidence is below this (see :func:`verify`).
+DEFAULT_MIN_CONFIDENCE = 0.7
+#: Occupied cells within this distance (cells) of the other map's walls are inliers.
+INLIER_RADIUS_CELLS = 2.0
+#: Below this share of both maps' walls in the overlap, confidence is scaled down linearly.
+MIN_OVERLAP_SHARE = 0.25
+#: A second-best distinct pose scoring this close to the best makes the answer ambiguous.
+AMBIGUITY_MARGIN = 0.15
+#: The coarsest level of the sweep has at most this many cells on its longer side.
+COARSE_MAX_SIDE = 160
+#: Rotation step of the coarse sweep.
+SWEEP_STEP_RAD = math.radians(1.0)
+#: Rotation peaks of the sweep that are refined (besides the feature baseline's estimate).
+SWEEP_CANDIDATES = 6
+#: Refinement uses at most this many occupied cells of each map per pyramid level.
+MAX_POINTS = 12_000
+
+_IDENTITY = Pose2(0.0, 0.0, 0.0)
+
+
+class AlignmentRefused(GridmergeError):
+    """An estimated alignment too uncertain to merge on: nothing is written (exit code 3)."""
+
+    exit_code = 3
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """An estimate of the pose of map B's frame in map A's frame.
+
+    ``confidence`` in [0, 1] comes from :func:`verify` whatever the
+    estimator; ``details`` holds its parts and estimator-specific figures.
+    """
+
+    pose: Pose2
+    confidence: float
+    estimator: str
+    details: dict = field(default_factory=dict)
+
+
+# -- verification ----------------------------------------------------------------------
+def _distance_to(mask: np.ndarray) -> np.ndarray:
+    """Euclidean distance (cells) from every cell to the nearest True cell of ``mask``."""
+    if not mask.any():
+        return np.full(mask.shape, np.inf, np.float32)
+    return cv2.distanceTransform(np.where(mask, 0, 1).astype(np.uint8), cv2.DIST_L2, 5)
+
+
+def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
+    """Counts of agreeing and conflicting walls when B is placed on A's grid at ``pose``.
+
+    Returns a dict with ``inliers`` (occupied cells of either map, inside the
+    other's known area, within :data:`INLIER_RADIUS_CELLS` of its walls),
+    ``overlap_occupied`` (occupied cells of either map inside the other's known
+    area), ``conflicts`` (occupied cells lying on the other map's free space,
+    away from its walls), and ``occupied_total`` (both maps' occupied cells).
+    Both grids must have the same resolution.
+    """
+    bw = resample_onto(b, a.spec, pose)
+    a_occ, b_occ = a.occupied, bw.occupied
+    d_a, d_b = _distance_to(a_occ), _distance_to(b_occ)
+    in_a, in_b = b_occ & a.known, a_occ & bw.known
+    inl = int((in_a & (d_a <= INLIER_RADIUS_CELLS)).sum() + (in_b & (d_b <= INLIER_RADIUS_CELLS)).sum())
+    conflicts = int(
+        (b_occ & a.free & (d_a > INLIER_RADIUS_CELLS)).sum()
+        + (a_occ & bw.free & (d_b > INLIER_RADIUS_CELLS)).sum()
+    )
+    return {
+        "inliers": inl,
+        "overlap_occupied": int(in_a.sum() + in_b.sum()),
+        "conflicts": conflicts,
+        "occupied_total": int(a_occ.sum() + b.occupied.sum()),
+    }
+
+
+def _score(agreement: dict) -> float:
+    """The figure candidates are ranked by: agreeing walls minus conflicting ones."""
+    return float(agreement["inliers"] - agreement["conflicts"])
+
+
+def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float = 0.0) -> dict:
+    """The confidence of ``pose`` (B's frame in A's frame) and its parts.
+
+    ``confidence = inlier_ratio * min(1, overlap_share / MIN_OVERLAP_SHARE)
+    * min(1, (1 - ambiguity) / AMBIGUITY_MARGIN)`` where ``inlier_ratio`` is
+    the share of the overlap's occupied cells near the other map's walls,
+    ``overlap_share`` the share of both maps' occupied cells that lie in the
+    overlap (two maps that only touch along one wall have a small one), and
+    ``ambiguity`` the score of the best clearly different pose relative to the
+    best (0 when unknown). The grids are brought to the finer resolution.
+
+    >>> g = OccupancyGrid.from_trinary(np.pad(np.eye(20, dtype=int) * 100, 5), 0.1)
+    >>> verify(g, g, Pose2(0.0, 0.0, 0.0))["confidence"]
+    1.0
+    """
+    a, b = _common_resolution(a, b)
+    agr = overlap_agreement(a, b, pose)
+    n = agr["overlap_occupied"]
+    inlier_ratio = agr["inliers"] / n if n else 0.0
+    share = n / agr["occupied_total"] if agr["occupied_total"] else 0.0
+    conf = inlier_ratio * min(1.0, share / MIN_OVERLAP_SHARE) * min(1.0, (1.0 - ambiguity) / AMBIGUITY_MARGIN)
+    return {
+        "confidence": round(float(max(conf, 0.0)), 6),
+        "inlier_ratio": float(inlier_ratio),
+        "overlap_share": float(share),
+        "ambiguity": float(ambiguity),
+        **agr,
+    }
+
+
+def check_confidence(
+    alignment: Alignment, min_confidence: float = DEFAULT_MIN_CONFIDENCE, *, what=""
+) -> None:
+    """Raise :class:`AlignmentRefused` when ``alignment`` is below ``min_confidence``."""
+    if alignment.confidence < min_confidence:
+        d = alignment.details
+        raise AlignmentRefused(
+            f"alignment{' of ' + what if what else ''} refused: confidence {alignment.confidence:.3f} < "
+            f"{min_confidence:g} ({alignment.estimator}: inlier ratio {d.get('inlier_ratio', 0):.2f}, "
+            f"overlap share {d.get('overlap_share', 0):.2f}, ambiguity {d.get('ambiguity', 0):.2f}); "
+            "the maps may not overlap: give --transform instead"
+        )
+
+
+# -- shared preparation ----------------------------------------------------------------
+def _common_resolution(a: OccupancyGrid, b: OccupancyGrid) -> tuple[OccupancyGrid, OccupancyGrid]:
+    res = min(a.resolution_m, b.resolution_m)
+    return tuple(g if math.isclose(g.resolution_m, res) else resample(g, res) for g in (a, b))  # type: ignore[return-value]
+
+
+def _prepare(a: OccupancyGrid, b: OccupancyGrid) -> tuple[OccupancyGrid, OccupancyGrid]:
+    """Both maps at the finer resolution, cropped to what they know (frames unchanged)."""
+    for name, g in (("A", a), ("B", b)):
+        if not g.occupied.any():
+            raise MapValueError(f"map {name} has no occupied cell: nothing to align on")
+    a, b = _common_resolution(a, b)
+    return crop_unknown(a, 2), crop_unknown(b, 2)
+
+
+def _occupied_points(g: OccupancyGrid, limit: int = MAX_POINTS) -> np.ndarray:
+    """Frame coordinates (metres) of the centres of up to ``limit`` occupied cells (evenly strided)."""
+    rc = np.argwhere(g.occupied).astype(np.float64) + 0.5
+    if len(rc) > limit:
+        rc = rc[np.linspace(0, len(rc) - 1, limit).astype(np.int64)]
+    return g.cell_to_world(rc)
+
+
+def _apply(pose: Pose2, xy: np.ndarray) -> np.ndarray:
+    m = pose.matrix()
+    return xy @ m[:2, :2].T + m[:2, 2]
+
+
+# -- baseline: features + RANSAC -------------------------------------------------------
+def _map_image(g: OccupancyGrid) -> np.ndarray:
+    """The grey image multirobot_map_merge matches on: occupied dark, free light, unknown between."""
+    img = np.full(g.shape, 127, np.uint8)
+    img[g.free] = 255
+    img[g.occupied] = 0
+    return img
+
+
+def estimate_features(a: OccupancyGrid, b: OccupancyGrid, *, detector: str = "orb") -> Alignment:
+    """The ``multirobot_map_merge`` baseline: features, ratio test, RANSAC, no scale.
+
+    ``details["feature_confidence"]`` is OpenCV stitching's
+    ``inliers / (8 + 0.3 * matches)``, the figure multirobot_map_merge
+    thresholds; ``confidence`` comes from :func:`verify` as for every estimator.
+    """
+    a, b = _prepare(a, b)
+    pose, feats = _feature_pose(a, b, detector)
+    if pose is None:
+        return Alignment(
+            _IDENTITY, 0.0, f"{detector}-v0", {**feats, **verify(a, b, _IDENTITY)} | {"confidence": 0.0}
+        )
+    ver = verify(a, b, pose)
+    return Alignment(pose, ver["confidence"], f"{detector}-v0", {**feats, **ver})
+
+
+def _feature_pose(a: OccupancyGrid, b: OccupancyGrid, detector: str) -> tuple[Pose2 | None, dict]:
+    if detector == "orb":
+        det, norm = cv2.ORB_create(nfeatures=2000), cv2.NORM_HAMMING
+    elif detector == "sift":
+        det, norm = cv2.SIFT_create(), cv2.NORM_L2
+    else:
+        raise MapValueError(f"detector must be 'orb' or 'sift', got {detector!r}")
+    kp_a, des_a = det.detectAndCompute(_map_image(a), None)
+    kp_b, des_b = det.detectAndCompute(_map_image(b), None)
+    info = {"keypoints": [len(kp_a), len(kp_b)], "matches": 0, "ransac_inliers": 0, "feature_confidence": 0.0}
+    if des_a is None or des_b is None or len(kp_a) < 2 or len(kp_b) < 2:
+        return None, info
+    pairs = cv2.BFMatcher(norm).knnMatch(des_b, des_a, k=2)
+    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < 0.8 * p[1].distance]
+    info["matches"] = len(good)
+    if len(good) < 3:
+        return None, info
+    # Keypoints are at pixel centres; cell coordinates put centres at +0.5; the arrays are row 0 = bottom.
+    src = b.cell_to_world(
+        np.array([[kp_b[m.queryIdx].pt[1] + 0.5, kp_b[m.queryIdx].pt[0] + 0.5] for m in good])
+    )
+    dst = a.cell_to_world(
+        np.array([[kp_a[m.trainIdx].pt[1] + 0.5, kp_a[m.trainIdx].pt[0] + 0.5] for m in good])
+    )
+    m, inl = cv2.estimateAffinePartial2D(
+        src,
+        dst,
+        method=cv2.RANSAC,
+        ransacReprojThreshold=3.0 * a.resolution_m,
+        maxIters=5000,
+        confidence=0.999,
+    )
+    if m is None or inl is None or not inl.any():
+        return None, info
+    inl = inl.ravel().astype(bool)
+    info["ransac_inliers"] = int(inl.sum())
+    info["feature_confidence"] = float(inl.sum() / (8 + 0.3 * len(good)))
+    yaw = math.atan2(m[1, 0], m[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, -s], [s, c]])
+    t = (dst[inl] - src[inl] @ rot.T).mean(axis=0)  # the unit-scale translation over the inliers
+    return Pose2(float(t[0]), float(t[1]), wrap_angle(yaw)), info
+
+
+# -- default: exhaustive coarse sweep + pyramid refinement ----------------------------------
+def _class_channels(g: OccupancyGrid) -> tuple[np.ndarray, ...]:
+    """occupied, occupied dilated by one cell, free away from walls, free: float32 masks."""
+    occ = g.occupied
+    dil = cv2.dilate(occ.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return tuple(m.astype(np.float32) for m in (occ, dil, g.free & ~dil, g.free))
+
+
+#: Weights of the correlation score: wall on wall (each direction), wall on free, free on free.
+_W_OCC, _W_CONFLICT, _W_FREE = 1.0, 1.0, 0.02
+
+
+def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float) -> list[tuple[float, Pose2]]:
+    """Every rotation at ``res_m``, every translation by FFT; the best pose per rotation peak."""
+    ca = resample_onto(a, union_canvas([a.spec], resolution_m=res_m))
+    angles = np.arange(0.0, 2 * math.pi, SWEEP_STEP_RAD)
+    rots = [Pose2(0.0, 0.0, float(t)) for t in angles]
+    specs = [union_canvas([b.spec], [p], resolution_m=res_m) for p in rots]
+    hb = max(s.shape[0] for s in specs)
+    wb = max(s.shape[1] for s in specs)
+    ha, wa = ca.shape
+    shape = (scipy.fft.next_fast_len(ha + hb), scipy.fft.next_fast_len(wa + wb))
+    a_occ, a_dil, a_free_s, a_free = (scipy.fft.rfft2(m, s=shape) for m in _class_channels(ca))
+    best_score = np.empty(len(angles))
+    best_pose: list[Pose2] = []
+    for k in range(0, len(angles), 45):  # chunks keep the FFT buffers small
+        chunk = list(range(k, min(k + 45, len(angles))))
+        stack = np.zeros((4, len(chunk), hb, wb), np.float32)
+        for j, i in enumerate(chunk):
+            cb = resample_onto(b, specs[i], rots[i])
+            for c, m in enumerate(_class_channels(cb)):
+                stack[c, j, : m.shape[0], : m.shape[1]] = m
+        b_occ, b_dil, b_free_s, b_free = (np.conj(scipy.fft.rfft2(stack[c], s=shape)) for c in range(4))
+        spec_sum = (
+            _W_OCC * (a_dil * b_occ + a_occ * b_dil)
+            - _W_CONFLICT * (a_free_s * b_occ + a_occ * b_free_s)
+            + _W_FREE * a_free * b_free
+        )
+        corr = scipy.fft.irfft2(spec_sum, s=shape)  # (chunk, H, W): corr[k] = sum_u A[u + k] B[u]
+        flat = corr.reshape(len(chunk), -1)
+        idx = flat.argmax(axis=1)
+        for j, i in enumerate(chunk):
+            best_score[i] = flat[j, idx[j]]
+            kr, kc = divmod(int(idx[j]), shape[1])
+            kr = kr if kr < ha else kr - shape[0]
+            kc = kc if kc < wa else kc - shape[1]
+            # B canvas cell (r, c) lies on A canvas cell (r + kr, c + kc); both canvases are axis-aligned.
+            t = np.array(ca.origin[:2]) - np.array(specs[i].origin[:2]) + res_m * np.array([kc, kr])
+            best_pose.append(Pose2(float(t[0]), float(t[1]), float(angles[i])))
+    # Rotation peaks: local maxima of the circular score curve, best first, at least 5 steps apart.
+    order = np.argsort(-best_score, kind="stable")
+    picked: list[int] = []
+    for i in order:
+        if all(min(abs(i - j), len(angles) - abs(i - j)) >= 5 for j in picked):
+            picked.append(int(i))
+        if len(picked) == SWEEP_CANDIDATES:
+            break
+    return [(float(best_score[i]), best_pose[i]) for i in picked]
+
+
+def _refine(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> Pose2:
+    """Minimise a symmetric robust chamfer cost over (x, y, yaw), at ``a``'s resolution.
+
+    The cost is the mean over both maps' occupied cells of
+    ``d^2 / (d^2 + sigma^2)``, ``d`` the distance (cells) to the other map's
+    nearest wall and ``sigma`` 1.5 cells: it pulls walls together yet ignores
+    walls that only one map has.
+    """
+    res = a.resolution_m
+    dist_a = _distance_to(a.occupied).astype(np.float32)
+    dist_b = _distance_to(b.occupied).astype(np.float32)
+    pts_a, pts_b = _occupied_points(a), _occupied_points(b)
+    sigma2 = 1.5**2
+    centre = _apply(pose, pts_b).mean(axis=0)
+    radius = max(float(np.sqrt(((pts_b - pts_b.mean(axis=0)) ** 2).sum(axis=1).mean())) / res, 1.0)
+
+    def sample(g: OccupancyGrid, dist: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        rc = g.world_to_cell(xy) - 0.5  # the distance field's values sit at cell centres
+        d = cv2.remap(
+            dist,
+            rc[:, 1].astype(np.float32)[None],
+            rc[:, 0].astype(np.float32)[None],
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=1e3,
+        )[0]
+        return d * d / (d * d + sigma2)
+
+    def pose_of(x: np.ndarray) -> Pose2:
+        about = Pose2(float(centre[0]), float(centre[1]), 0.0)
+        delta = Pose2(x[0] * res, x[1] * res, x[2] / radius)
+        return about.compose(delta).compose(about.inverse()).compose(pose)
+
+    def cost(x: np.ndarray) -> float:
+        p = pose_of(x)
+        return float(
+            sample(a, dist_a, _apply(p, pts_b)).mean() + sample(b, dist_b, _apply(p.inverse(), pts_a)).mean()
+        )
+
+    res_opt = scipy.optimize.minimize(
+        cost, np.zeros(3), method="Powell", options={"xtol": 1e-3, "ftol": 1e-7}
+    )
+    return pose_of(res_opt.x)
+
+
+def _distinct(p: Pose2, q: Pose2, centre: np.ndarray, tol_m: float) -> bool:
+    """Whether two poses place the point ``centre`` (B's frame) further apart than ``tol_m`` or 3 degrees."""
+    d = np.linalg.norm(_apply(p, centre[None]) - _apply(q, centre[None]))
+    return bool(d > tol_m or abs(wrap_angle(p.yaw - q.yaw)) > math.radians(3.0))
+
+
+def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid) -> Alignment:
+    """The default estimator (see the module docstring); deterministic."""
+    a, b = _prepare(a, b)
+    res = a.resolution_m
+    side = max(*a.shape, *b.shape)
+    coarse = max(res, res * side / COARSE_MAX_SIDE)
+    levels = [coarse]
+    while levels[-1] / 2 > res * 1.5:
+        levels.append(levels[-1] / 2)
+    levels.append(res)
+    candidates = [p for _, p in _sweep(a, b, coarse)]
+    feat_pose, feats = _feature_pose(a, b, "orb")
+    if feat_pose is not None:
+        candidates.append(feat_pose)
+    pyramid = (
+        [(a, b)] if len(levels) == 1 else [(resample(a, r), resample(b, r)) for r in levels[:-1]] + [(a, b)]
+    )
+    refined = []
+    for pose in candidates:
+        for ga, gb in pyramid:
+            pose = _refine(ga, gb, pose)
+        refined.append((_score(overlap_agreement(a, b, pose)), pose))
+    refined.sort(key=lambda sp: -sp[0])
+    best_score, best = refined[0]
+    centre = b.cell_to_world(np.array(b.shape, np.float64) / 2)
+    tol_m = max(5 * res, 0.02 * max(b.spec.size_m))
+    others = [s for s, p in refined[1:] if _distinct(best, p, centre, tol_m)]
+    ambiguity = max(0.0, max(others) / best_score) if others and best_score > 0 else 0.0
+    ver = verify(a, b, best, ambiguity=min(ambiguity, 1.0))
+    details = {**ver, "levels_m": levels, "candidates": len(candidates), "orb": feats}
+    return Alignment(best, ver["confidence"], "sweep-v0", details)
+
+
+#: Registered estimators, by versioned id.
+ESTIMATORS: dict[str, Callable[[OccupancyGrid, OccupancyGrid], Alignment]] = {
+    "sweep-v0": estimate_sweep,
+    "orb-v0": lambda a, b: estimate_features(a, b, detector="orb"),
+    "sift-v0": lambda a, b: estimate_features(a, b, detector="sift"),
+}
+DEFAULT_ESTIMATOR = "sweep-v0"
+
+
+def estimate(a: OccupancyGrid, b: OccupancyGrid, estimator: str = DEFAULT_ESTIMATOR) -> Alignment:
+    """Estimate the pose of B's frame in A's frame with a registered estimator."""
+    if estimator not in ESTIMATORS:
+        raise MapValueError(f"unknown estimator {estimator!r}; valid ids: {', '.join(ESTIMATORS)}")
+    return ESTIMATORS[estimator](a, b)
+
+
+def canvas_for(grids: list[OccupancyGrid], poses: list[Pose2]) -> GridSpec:
+    """The output grid: the inputs' common grid when they share one, else their union in A's frame."""
+    specs = [g.spec for g in grids]
+    res = min(s.resolution_m for s in specs)
+    if all(s == specs[0] for s in specs) and all(p == _IDENTITY for p in poses):
+        return specs[0]
+    return union_canvas(specs, poses, resolution_m=res)
