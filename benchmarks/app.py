@@ -80,8 +80,20 @@ def progress_bar(description: str, total: int | None) -> Iterator:
         transient=True,
     )
     with progress:
-        task = progress.add_task(description, total=total)
-        yield lambda n=1: progress.advance(task, n)
+        yield _Bar(progress, progress.add_task(description, total=total))
+
+
+class _Bar:
+    """Call it to advance the bar; ``set_total`` once the amount of work is known."""
+
+    def __init__(self, progress: Progress, task) -> None:
+        self._progress, self._task = progress, task
+
+    def __call__(self, n: int = 1) -> None:
+        self._progress.advance(self._task, n)
+
+    def set_total(self, total: int) -> None:
+        self._progress.update(self._task, total=total)
 
 
 def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
