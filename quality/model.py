@@ -1,0 +1,125 @@
+"""QualityNet checkpoints: saving, safe loading, and the shipped default model.
+
+A checkpoint is a plain ``dict`` saved with ``torch.save``: the weights, the
+architecture description (:data:`quality.net.ARCHITECTURE`), the model
+resolution, the training config, the dataset manifest's SHA-256 and the
+training history. It is loaded with ``weights_only=True``, so a checkpoint can
+hold tensors and plain values only and loading one never runs code. A file
+that is not such a checkpoint, or that describes another architecture, is a
+:class:`ModelError` (exit code 2 on the CLI), never a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import pickle
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from mapping import GridmergeError, atomic_write_bytes
+from quality.fragments import MODEL_RESOLUTION_M
+from quality.net import ARCHITECTURE, QualityNet
+
+#: The model that ships with the package (``score`` uses it when given none).
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "models" / "default.pt"
+#: Identifies gridmerge QualityNet checkpoints among other torch files.
+CHECKPOINT_FORMAT = "gridmerge-qualitynet"
+CHECKPOINT_VERSION = 1
+
+
+class ModelError(GridmergeError):
+    """A model checkpoint that is missing, corrupt, or of another architecture."""
+
+
+@dataclass
+class QualityModel:
+    """A trained QualityNet (in eval mode) and what its checkpoint records about it."""
+
+    net: QualityNet
+    resolution_m: float = MODEL_RESOLUTION_M
+    meta: dict = field(default_factory=dict)
+    path: Path | None = None
+
+
+def checkpoint_dict(net: QualityNet, *, resolution_m: float = MODEL_RESOLUTION_M, **meta) -> dict:
+    """The checkpoint of ``net``: weights, architecture, resolution and the ``meta`` fields given."""
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "architecture": dict(ARCHITECTURE),
+        "resolution_m": float(resolution_m),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+        **meta,
+    }
+
+
+def save_checkpoint(path: str | Path, net: QualityNet, **meta) -> Path:
+    """Write ``net``'s checkpoint to ``path`` atomically (see :func:`checkpoint_dict`)."""
+    buf = io.BytesIO()
+    torch.save(checkpoint_dict(net, **meta), buf)
+    atomic_write_bytes(path, buf.getvalue())
+    return Path(path)
+
+
+def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityModel:
+    """Build a :class:`QualityModel` from a loaded checkpoint dict, checking what it claims."""
+    where = {"path": path}
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ModelError("not a gridmerge QualityNet checkpoint (no 'format' marker)", **where)
+    if ckpt.get("version") != CHECKPOINT_VERSION:
+        raise ModelError(
+            f"checkpoint version {ckpt.get('version')!r} is not supported (expected {CHECKPOINT_VERSION})",
+            **where,
+        )
+    arch = ckpt.get("architecture")
+    if arch != ARCHITECTURE:
+        diff = sorted(
+            k for k in set(ARCHITECTURE) | set(arch or {}) if (arch or {}).get(k) != ARCHITECTURE.get(k)
+        )
+        raise ModelError(f"checkpoint is of another architecture (differs in {', '.join(diff)})", **where)
+    resolution_m = ckpt.get("resolution_m")
+    if not isinstance(resolution_m, float) or not resolution_m > 0:
+        raise ModelError(f"checkpoint has no valid resolution_m, got {resolution_m!r}", **where)
+    net = QualityNet()
+    try:
+        net.load_state_dict(ckpt.get("state_dict"), strict=True)
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise ModelError(f"checkpoint weights do not fit QualityNet: {first}", **where) from None
+    net.eval()
+    meta = {k: v for k, v in ckpt.items() if k not in ("state_dict", "format", "version")}
+    return QualityModel(net, resolution_m, meta, path)
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """Load a checkpoint file safely (``weights_only=True``); any failure is a :class:`ModelError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError("model file does not exist", path=path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ModelError(f"not a readable model checkpoint ({first[:200]})", path=path) from None
+
+
+def load_model(path: str | Path | None = None) -> QualityModel:
+    """Load a QualityNet checkpoint; ``None`` loads the shipped default model.
+
+    >>> load_model().net.training
+    False
+    """
+    if path is None:
+        return _default_model()
+    path = Path(path)
+    return model_from_checkpoint(read_checkpoint(path), path=path)
+
+
+@functools.lru_cache(maxsize=1)
+def _default_model() -> QualityModel:
+    # Loaded once per process: merge and bench score many maps with it.
+    return model_from_checkpoint(read_checkpoint(DEFAULT_MODEL_PATH), path=DEFAULT_MODEL_PATH)
