@@ -29,12 +29,18 @@ class ReactiveMixin:
     w_max = 1.5
 
     def _front_clearance(self, ranges: np.ndarray, angles: np.ndarray, half_width_m: float) -> float:
-        # Distance along the heading to the first return inside a corridor of the robot's width.
+        """Distance along the heading to the third-closest return in a corridor of the robot's width.
+
+        The third, not the first, so that a stray spurious return does not stop the robot.
+        """
         r = np.where(np.isfinite(ranges), ranges, 0.0)
         fwd = r * np.cos(angles)
         lat = np.abs(r * np.sin(angles))
         ok = np.isfinite(ranges) & (fwd > 0) & (lat < half_width_m)
-        return float(fwd[ok].min()) if ok.any() else math.inf
+        d = fwd[ok]
+        if d.size < 3:
+            return math.inf
+        return float(np.partition(d, 2)[2])
 
     def _free_side(self, ranges: np.ndarray, angles: np.ndarray) -> float:
         r = np.where(np.isfinite(ranges), ranges, 10.0)

@@ -81,6 +81,12 @@ def cast_reference(
 class RasterCaster:
     """The fast ray cast on a boolean occupancy raster of the world (ROS layout).
 
+    Sample offsets along every direction of a fine angular table (``angle_steps``
+    directions around the circle) are computed once; a scan gathers the rows of
+    its beams' directions, shifts them to the sensor and samples the raster with
+    one ``cv2.remap``. Directions are rounded to the table (2 pi / 8192 by
+    default, 1 mm at 8 m).
+
     Parameters
     ----------
     occupied
@@ -91,7 +97,15 @@ class RasterCaster:
         The scanner; samples run from ``range_min_m`` to ``range_max_m`` every ``step_cells`` cells.
     """
 
-    def __init__(self, occupied: np.ndarray, spec: GridSpec, laser: LaserConfig, *, step_cells: float = 0.5):
+    def __init__(
+        self,
+        occupied: np.ndarray,
+        spec: GridSpec,
+        laser: LaserConfig,
+        *,
+        step_cells: float = 1.0,
+        angle_steps: int = 8192,
+    ) -> None:
         if abs(spec.origin.yaw) > 1e-12:
             raise ValueError("RasterCaster needs an axis-aligned grid")
         self.spec = spec
@@ -99,8 +113,16 @@ class RasterCaster:
         self.raster = np.ascontiguousarray(occupied, np.uint8)
         self.step_m = step_cells * spec.resolution_m
         n = max(1, math.ceil((laser.range_max_m - laser.range_min_m) / self.step_m))
-        self.radii = (laser.range_min_m + self.step_m * (np.arange(n) + 1)).astype(np.float64)
+        self.radii = laser.range_min_m + self.step_m * (np.arange(n) + 1)
+        # The hit lies between the previous sample and this one: report the middle.
         self._ranges = np.where(self.radii < laser.range_max_m, self.radii - 0.5 * self.step_m, np.inf)
+        self._n_dir = int(angle_steps)
+        phi = np.arange(self._n_dir) * (2 * math.pi / self._n_dir)
+        rr = self.radii / spec.resolution_m
+        # (directions, samples, 2): x and y offsets in cells, interleaved as cv2.remap's CV_32FC2 map.
+        self._offsets = np.stack(
+            [np.cos(phi)[:, None] * rr[None, :], np.sin(phi)[:, None] * rr[None, :]], axis=-1
+        ).astype(np.float32)
 
     def cast(self, pose: Pose2, angles_rad: np.ndarray, raster: np.ndarray | None = None) -> np.ndarray:
         """Ranges ``(B,)`` for beams at ``angles_rad`` (robot frame) from ``pose`` (``inf`` = no return).
@@ -109,15 +131,16 @@ class RasterCaster:
         """
         spec = self.spec
         theta = np.asarray(angles_rad, np.float64) + pose.yaw
+        idx = np.rint(theta * (self._n_dir / (2 * math.pi))).astype(np.int64) % self._n_dir
         inv = 1.0 / spec.resolution_m
         # cv2 samples pixel centres at integer coordinates; cell (r, c) is centred at (c, r) there.
-        cx = (pose.x - spec.origin.x) * inv - 0.5
-        cy = (pose.y - spec.origin.y) * inv - 0.5
-        rr = self.radii * inv
-        map_x = (cx + np.cos(theta)[:, None] * rr[None, :]).astype(np.float32)
-        map_y = (cy + np.sin(theta)[:, None] * rr[None, :]).astype(np.float32)
+        xy = self._offsets[idx]
+        xy += np.array(
+            [(pose.x - spec.origin.x) * inv - 0.5, (pose.y - spec.origin.y) * inv - 0.5], np.float32
+        )
         src = self.raster if raster is None else raster
-        hits = cv2.remap(src, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        hits = cv2.remap(src, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        hits = hits.view(bool)  # the raster holds 0/1; bool's argmax stops at the first hit
         first = hits.argmax(axis=1)
-        has = hits[np.arange(len(theta)), first] > 0
+        has = hits[np.arange(len(idx)), first]
         return np.where(has, self._ranges[first], np.inf)

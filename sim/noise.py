@@ -33,6 +33,7 @@ _COMPONENTS = (
     "range_sigma_rel",
     "angle_sigma_rad",
     "dropout_prob",
+    "dark_fraction",
     "spurious_prob",
     "odom_alpha1",
     "odom_alpha2",
@@ -47,19 +48,20 @@ _COMPONENTS = (
 #: Presets: component -> values at levels 0, 0.25, 0.5, 0.75 and 1 (interpolated linearly between).
 PRESET_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 PRESETS: dict[str, tuple[float, float, float, float, float]] = {
-    "range_sigma_m": (0.0, 0.01, 0.03, 0.05, 0.08),
-    "range_sigma_rel": (0.0, 0.005, 0.01, 0.02, 0.03),
-    "angle_sigma_rad": (0.0, 0.002, 0.005, 0.01, 0.015),
-    "dropout_prob": (0.0, 0.02, 0.05, 0.10, 0.15),
-    "spurious_prob": (0.0, 0.003, 0.01, 0.02, 0.035),
-    "odom_alpha1": (0.0, 0.002, 0.01, 0.03, 0.06),
-    "odom_alpha2": (0.0, 0.0005, 0.002, 0.005, 0.01),
-    "odom_alpha3": (0.0, 0.002, 0.01, 0.03, 0.06),
-    "odom_alpha4": (0.0, 0.0005, 0.002, 0.005, 0.01),
-    "heading_bias_rad_per_m": (0.0, 0.001, 0.004, 0.008, 0.014),
-    "jump_rate_hz": (0.0, 0.0, 0.02, 0.04, 0.07),
-    "jump_sigma_m": (0.0, 0.0, 0.25, 0.4, 0.6),
-    "jump_sigma_rad": (0.0, 0.0, 0.08, 0.15, 0.25),
+    "range_sigma_m": (0.0, 0.01, 0.02, 0.04, 0.06),
+    "range_sigma_rel": (0.0, 0.002, 0.005, 0.01, 0.02),
+    "angle_sigma_rad": (0.0, 0.002, 0.004, 0.007, 0.01),
+    "dropout_prob": (0.0, 0.005, 0.01, 0.02, 0.03),
+    "dark_fraction": (0.0, 0.02, 0.05, 0.08, 0.12),
+    "spurious_prob": (0.0, 0.002, 0.005, 0.01, 0.02),
+    "odom_alpha1": (0.0, 0.002, 0.008, 0.016, 0.03),
+    "odom_alpha2": (0.0, 0.0005, 0.0015, 0.003, 0.005),
+    "odom_alpha3": (0.0, 0.002, 0.008, 0.016, 0.03),
+    "odom_alpha4": (0.0, 0.0005, 0.0015, 0.003, 0.005),
+    "heading_bias_rad_per_m": (0.0, 0.001, 0.003, 0.006, 0.01),
+    "jump_rate_hz": (0.0, 0.0, 0.015, 0.03, 0.05),
+    "jump_sigma_m": (0.0, 0.0, 0.2, 0.3, 0.4),
+    "jump_sigma_rad": (0.0, 0.0, 0.07, 0.12, 0.2),
 }
 
 
@@ -77,6 +79,7 @@ class NoiseProfile:
     range_sigma_rel: float = 0.0  #: proportional part (sigma per metre of range)
     angle_sigma_rad: float = 0.0  #: beam direction noise
     dropout_prob: float = 0.0  #: a beam returns max range (no return)
+    dark_fraction: float = 0.0  #: share of wall surface (0.5 m patches) that swallows beams: holes
     spurious_prob: float = 0.0  #: a beam returns a short range, uniform before the true one
     odom_alpha1: float = 0.0  #: rotation variance per rotation^2
     odom_alpha2: float = 0.0  #: rotation variance per translation^2 (rad^2 / m^2)
@@ -93,7 +96,7 @@ class NoiseProfile:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"noise {name} must be a finite number >= 0, got {name}={v!r}")
-        for name in ("dropout_prob", "spurious_prob"):
+        for name in ("dropout_prob", "spurious_prob", "dark_fraction"):
             if getattr(self, name) > 1:
                 raise ConfigError(f"noise {name} must be <= 1, got {name}={getattr(self, name)!r}")
 
@@ -123,15 +126,54 @@ def check_level(level) -> float:
     return lv
 
 
+class SurfaceField:
+    """Where the walls are dark or glassy: a uniform value per :data:`PATCH_M` patch of the world.
+
+    One field per run, shared by all robots; a robot with ``dark_fraction`` f
+    loses (with probability :data:`DARK_DROP_PROB`) beams that end on patches
+    whose value is below f, so the same stretches of wall go missing scan after
+    scan and leave holes, as glass and black furniture do to real lasers.
+    """
+
+    PATCH_M = 0.5
+
+    def __init__(self, bounds: tuple[float, float, float, float], rng: np.random.Generator) -> None:
+        x0, y0, x1, y1 = bounds
+        self.x0, self.y0 = x0 - 1.0, y0 - 1.0
+        w = int(math.ceil((x1 - self.x0 + 1.0) / self.PATCH_M)) + 1
+        h = int(math.ceil((y1 - self.y0 + 1.0) / self.PATCH_M)) + 1
+        self.values = rng.random((h, w))
+
+    def at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        h, w = self.values.shape
+        c = np.clip(((x - self.x0) / self.PATCH_M).astype(np.int64), 0, w - 1)
+        r = np.clip(((y - self.y0) / self.PATCH_M).astype(np.int64), 0, h - 1)
+        return self.values[r, c]
+
+
+#: Chance that a beam ending on a dark patch returns nothing (an invalid reading, ``nan``).
+DARK_DROP_PROB = 0.85
+
+
 class ScanNoise:
-    """Corrupts true ranges: angle jitter (applied before casting), range noise, dropouts, spurious hits."""
+    """Corrupts true ranges: angle jitter (before casting), range noise, spurious hits, dropouts, dark patches.
+
+    A dropout returns max range (``inf``), which the mapper uses to clear space;
+    a beam swallowed by a dark patch returns nothing at all (``nan``), which it skips.
+    """
 
     def __init__(
-        self, profile: NoiseProfile, rng: np.random.Generator, laser_range_min: float, laser_range_max: float
+        self,
+        profile: NoiseProfile,
+        rng: np.random.Generator,
+        laser_range_min: float,
+        laser_range_max: float,
+        surface: SurfaceField | None = None,
     ) -> None:
         self.p = profile
         self.rng = rng
         self.rmin, self.rmax = laser_range_min, laser_range_max
+        self.surface = surface
 
     def jitter(self, angles: np.ndarray) -> np.ndarray:
         """The directions the beams really take (the scan reports the nominal ones)."""
@@ -139,21 +181,34 @@ class ScanNoise:
             return angles
         return angles + self.rng.normal(0.0, self.p.angle_sigma_rad, len(angles))
 
-    def corrupt(self, ranges: np.ndarray) -> np.ndarray:
+    def corrupt(self, ranges: np.ndarray, pose=None, angles: np.ndarray | None = None) -> np.ndarray:
+        """Noisy ranges from true ones; ``pose`` (world) and the beams' real ``angles`` locate dark patches."""
         p, rng = self.p, self.rng
+        if p.is_zero:
+            return ranges
         r = ranges.copy()
         hit = np.isfinite(r)
+        n = len(r)
+        if p.dark_fraction and self.surface is not None and pose is not None and angles is not None:
+            th = angles + pose.yaw
+            rh = np.where(hit, r, 0.0)
+            dark = self.surface.at(pose.x + rh * np.cos(th), pose.y + rh * np.sin(th)) < p.dark_fraction
+            swallowed = hit & dark & (rng.random(n) < DARK_DROP_PROB)
+            hit &= ~swallowed
         if p.range_sigma_m or p.range_sigma_rel:
             sig = p.range_sigma_m + p.range_sigma_rel * np.where(hit, r, 0.0)
-            r = np.where(hit, r + rng.normal(0.0, 1.0, len(r)) * sig, r)
+            r = np.where(hit, r + rng.normal(0.0, 1.0, n) * sig, r)
         if p.spurious_prob:
-            spur = rng.random(len(r)) < p.spurious_prob
+            spur = rng.random(n) < p.spurious_prob
             upper = np.minimum(np.where(hit, r, self.rmax), self.rmax)
-            short = self.rmin + rng.random(len(r)) * np.maximum(upper - self.rmin, 0.0)
+            short = self.rmin + rng.random(n) * np.maximum(upper - self.rmin, 0.0)
             r = np.where(spur, short, r)
         if p.dropout_prob:
-            r = np.where(rng.random(len(r)) < p.dropout_prob, np.inf, r)
-        return np.maximum(r, self.rmin)
+            r = np.where(rng.random(n) < p.dropout_prob, np.inf, r)
+        r = np.maximum(r, self.rmin)
+        if p.dark_fraction and self.surface is not None and pose is not None and angles is not None:
+            r[swallowed] = np.nan
+        return r
 
 
 class Odometry:

@@ -39,12 +39,16 @@ from mapping import (
 )
 from sim.explore import CONTROLLERS
 from sim.laser import LaserConfig, RasterCaster
-from sim.noise import ODOM_PERIOD_S, NoiseProfile, Odometry, ScanNoise, check_level
+from sim.noise import ODOM_PERIOD_S, NoiseProfile, Odometry, ScanNoise, SurfaceField, check_level
 from sim.truth import ground_truth, sample_starts
 from sim.worlds import World, make_world
 
 PHYSICS_DT_S = 0.05
 ROBOT_RADIUS_M = 0.15
+#: The laser casts on a raster of this resolution, whatever the map's.
+CAST_RESOLUTION_M = 0.05
+#: A beam without a return clears at most this far (like gmapping's maxUrange below maxRange).
+FREE_LIMIT_M = 3.0
 #: The map canvas reaches this far beyond the world, so drift and jumps stay on it.
 MAP_MARGIN_M = 4.0
 #: Timing fields of run.json (the only ones that differ between reruns of one seed).
@@ -252,7 +256,7 @@ def run_simulation(
     world = make_world(cfg.world, cfg.world_seed, image_resolution_m=cfg.image_resolution_m)
     laser = cfg.laser
     ss = np.random.SeedSequence(cfg.seed)
-    start_ss, *robot_ss = ss.spawn(1 + cfg.robots)
+    start_ss, surface_ss, *robot_ss = ss.spawn(2 + cfg.robots)
     starts = sample_starts(
         world,
         cfg.robots,
@@ -261,19 +265,21 @@ def run_simulation(
         resolution_m=min(cfg.resolution_m, 0.05),
     )
     truth = ground_truth(world, cfg.resolution_m, starts_xy=[(p.x, p.y) for p in starts])
-    cast_res = min(cfg.resolution_m, 0.05)
-    cast_spec = world.grid_spec(cast_res)
-    caster = RasterCaster(world.rasterize(cast_spec), cast_spec, laser)
+    cast_spec = world.grid_spec(CAST_RESOLUTION_M)
+    caster = RasterCaster(world.rasterize(cast_spec, grow_cells=0.0), cast_spec, laser)
     space = build_space(world)
     profiles = cfg.profiles()
     angles = laser.angles()
+    surface = SurfaceField(world.bounds, np.random.default_rng(surface_ss))
     robots, odoms, scan_noise, ctrls, maps, map_specs = [], [], [], [], [], []
     for k, start in enumerate(starts):
         odom_ss, scan_ss, ctrl_ss = robot_ss[k].spawn(3)
         robots.append(_Robot(k, space, start))
         odoms.append(Odometry(profiles[k], np.random.default_rng(odom_ss), start))
         scan_noise.append(
-            ScanNoise(profiles[k], np.random.default_rng(scan_ss), laser.range_min_m, laser.range_max_m)
+            ScanNoise(
+                profiles[k], np.random.default_rng(scan_ss), laser.range_min_m, laser.range_max_m, surface
+            )
         )
         ctrls.append(CONTROLLERS[cfg.controller](np.random.default_rng(ctrl_ss), ROBOT_RADIUS_M))
         canvas = union_canvas([truth.spec], [start.inverse()], resolution_m=cfg.resolution_m)
@@ -318,15 +324,18 @@ def run_simulation(
                     for j, other in enumerate(true_poses):
                         if j != k:
                             _draw_disc(raster, cast_spec, other, ROBOT_RADIUS_M)
-                ranges = scan_noise[k].corrupt(caster.cast(pose, scan_noise[k].jitter(angles), raster))
+                real = scan_noise[k].jitter(angles)
+                ranges = scan_noise[k].corrupt(caster.cast(pose, real, raster), pose, real)
+                valid = ~np.isnan(ranges)
                 integrate_scan_into(
                     maps[k],
                     map_specs[k],
-                    ranges,
-                    angles,
+                    ranges[valid],
+                    angles[valid],
                     est,
                     range_min_m=laser.range_min_m,
                     range_max_m=laser.range_max_m,
+                    free_limit_m=FREE_LIMIT_M,
                 )
                 r.v, r.w = ctrls[k].command(t, est, maps[k], map_specs[k], ranges, angles)
                 traj[k].append((t, *pose, *est))

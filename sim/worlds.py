@@ -81,18 +81,20 @@ class World:
         h = math.ceil((y1 - y0 + 2 * margin_m) / resolution_m - 1e-9)
         return GridSpec((max(1, h), max(1, w)), resolution_m, Pose2(x0 - margin_m, y0 - margin_m, 0.0))
 
-    def rasterize(self, spec: GridSpec) -> np.ndarray:
+    def rasterize(self, spec: GridSpec, *, grow_cells: float = 0.5) -> np.ndarray:
         """Boolean ``(H, W)`` mask of the cells the geometry touches (ROS layout, row 0 at the bottom).
 
-        A cell is occupied when its centre lies within ``radius + resolution/2``
-        of a segment (at least ``0.71 * resolution``, so that a wall at any angle
-        is 4-connected and nothing leaks through it diagonally), or inside a polygon.
+        A cell is occupied when its centre lies within ``radius + grow_cells *
+        resolution`` of a segment (at least ``0.71 * resolution``, so that a wall
+        at any angle is 4-connected and nothing leaks through it diagonally), or
+        inside a polygon. The truth uses half a cell (every cell the wall
+        overlaps); the laser's raster uses none, so grazing beams do not stop early.
         """
         h, w = spec.shape
         res = spec.resolution_m
         occ = np.zeros((h, w), bool)
         for (x0, y0, x1, y1), r in zip(self.segments, self.radii, strict=True):
-            reach = max(r + 0.5 * res, 0.71 * res)
+            reach = max(r + grow_cells * res, 0.71 * res)
             _stamp_capsule(occ, spec, (x0, y0), (x1, y1), reach)
         if self.polygons:
             canvas = np.zeros((h, w), np.uint8)
@@ -101,9 +103,10 @@ class World:
                 # cv2 puts pixel centres at integers, our cell coordinates at +0.5; 8 bits of subpixel shift.
                 pts = np.rint((rc[:, ::-1] - 0.5) * 256).astype(np.int32)
                 cv2.fillPoly(canvas, [pts], 1, lineType=cv2.LINE_8, shift=8)
-                ring = np.concatenate([poly, poly[:1]])
-                for a, b in zip(ring[:-1], ring[1:], strict=True):
-                    _stamp_capsule(occ, spec, a, b, 0.71 * res)
+                if grow_cells > 0:
+                    ring = np.concatenate([poly, poly[:1]])
+                    for a, b in zip(ring[:-1], ring[1:], strict=True):
+                        _stamp_capsule(occ, spec, a, b, max(grow_cells, 0.71) * res)
             occ |= canvas.astype(bool)
         return occ
 
