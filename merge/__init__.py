@@ -1,4 +1,48 @@
 """Merging: alignment (given or estimated) and the merge rules, for two or more maps.
 
-Imports ``mapping`` and ``quality`` only.
+Imports ``mapping`` and ``quality`` only. :mod:`merge.align` estimates the
+pose between two maps and how far to trust it, :mod:`merge.rules` holds the
+five rules as pure functions over aligned grids, and :mod:`merge.pipeline`
+puts them together (:func:`merge_maps`).
 """
+
+from merge.align import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_MIN_CONFIDENCE,
+    ESTIMATORS,
+    Alignment,
+    AlignmentRefused,
+    check_confidence,
+    estimate,
+    estimate_features,
+    estimate_sweep,
+    verify,
+)
+from merge.pipeline import MergeOutput, estimate_poses, merge_maps, place, read_transforms, warp_field
+from merge.rules import METHODS, RULES, Fusion, MergeRule, RuleParams, get_rule, merge_aligned
+
+__all__ = [
+    "DEFAULT_ESTIMATOR",
+    "DEFAULT_MIN_CONFIDENCE",
+    "ESTIMATORS",
+    "METHODS",
+    "RULES",
+    "Alignment",
+    "AlignmentRefused",
+    "Fusion",
+    "MergeOutput",
+    "MergeRule",
+    "RuleParams",
+    "check_confidence",
+    "estimate",
+    "estimate_features",
+    "estimate_poses",
+    "estimate_sweep",
+    "get_rule",
+    "merge_aligned",
+    "merge_maps",
+    "place",
+    "read_transforms",
+    "verify",
+    "warp_field",
+]

@@ -1,0 +1,259 @@
+"""The merge rules: pure functions from aligned grids (and their region quality) to one grid.
+
+Every rule sees N maps already on one canvas, plus, for the quality rules, one
+region-quality array per map (P(good) in [0, 1], NaN where no fragment covers
+a cell). Cells between ROS's free and occupied thresholds count as unknown in
+every rule, so unknown never overrides known. A cell known to one map only
+is copied from it (the seed's first guideline). Where several maps know a
+cell, the rules differ:
+
+* ``naive``: the log-odds **sum** of the maps that know it (independent
+  evidence, as Bayesian fusion assumes), saturated at ``LOGODDS_LIMIT``.
+  Merging a map with itself doubles its log-odds (saturated); classes are kept.
+* ``max``: ROS ``multirobot_map_merge``'s rule, occupied > free > unknown:
+  the largest log-odds among the maps that know the cell. Commutative.
+* ``weighted``: the seed's second guideline, the weight follows the
+  difference in region quality. For the maps that know a cell,
+  ``w_i = exp(k q_i) / sum_j exp(k q_j)`` (a softmax of the qualities with
+  sharpness ``k``, :attr:`RuleParams.sharpness`); for two maps it is the
+  logistic ``w_A = 1 / (1 + exp(-k (q_A - q_B)))`` of the quality
+  difference, so only the difference matters, as the seed asks, and equal
+  qualities give the plain mean. The merged log-odds is ``sum_i w_i L_i``
+  (a weighted mean: a map merged with itself comes back unchanged).
+* ``reject``: as ``weighted``, but a map's cell is dropped where its quality
+  is below :attr:`RuleParams.reject_below` and another map knows the cell at
+  higher quality. The best map at a cell is never dropped.
+* ``oracle``: ``weighted`` fed the true local quality instead of the CNN's
+  (chosen by the caller; see :func:`merge.pipeline.merge_maps`).
+
+N maps are fused jointly, cell by cell, so the result does not depend on the
+order of the maps (except which of several equal maximal values ``max``
+credits in :attr:`Fusion.weights`). Where a quality array is NaN on a known
+cell, the map's mean quality over its known cells stands in (0.5 if it has
+none): a map's unscored margin is judged like the rest of it.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
+
+
+@dataclass(frozen=True)
+class RuleParams:
+    """Parameters of the quality rules.
+
+    ``sharpness`` is ``k`` of the weight softmax: with ``k = 10`` a quality
+    difference of 0.1 gives weights 0.73 / 0.27 and a difference of 0.3 gives
+    0.95 / 0.05. ``reject_below`` is the quality under which a map's region is
+    dropped where another map knows it better (the seed's 0.5 threshold
+    between poor and good).
+    """
+
+    sharpness: float = 10.0
+    reject_below: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.sharpness) and self.sharpness >= 0):
+            raise ConfigError(f"sharpness must be >= 0, got sharpness={self.sharpness!r}")
+        if not 0.0 <= self.reject_below <= 1.0:
+            raise ConfigError(f"reject_below must lie in [0, 1], got reject_below={self.reject_below!r}")
+
+
+DEFAULT_PARAMS = RuleParams()
+
+
+@dataclass(frozen=True)
+class Fusion:
+    """What a rule returns: the merged log-odds and each map's per-cell weight.
+
+    ``weights[i]`` is map i's share of each cell (they sum to 1 where any map
+    knows the cell, 0 elsewhere).
+    """
+
+    logodds: np.ndarray
+    weights: np.ndarray
+
+    def shares(self) -> list[float]:
+        """Each map's share of the cells that any map knows (sums to 1; zeros when none is known)."""
+        known_any = self.weights.sum(axis=0) > 0
+        n = int(known_any.sum())
+        if n == 0:
+            return [0.0] * len(self.weights)
+        return [float(w[known_any].sum(dtype=np.float64) / n) for w in self.weights]
+
+
+def _stack(grids: Sequence[OccupancyGrid]) -> tuple[np.ndarray, np.ndarray]:
+    if not grids:
+        raise GridMismatchError("merging needs at least one map")
+    spec = grids[0].spec
+    for i, g in enumerate(grids[1:], start=1):
+        if g.spec != spec:
+            raise GridMismatchError(f"map {i} is on {g.spec}, not on map 0's {spec}: align them first")
+    known = np.stack([g.known for g in grids])
+    return np.where(known, np.stack([g.logodds for g in grids]), np.float32(0.0)), known
+
+
+def _normalise(raw: np.ndarray) -> np.ndarray:
+    total = raw.sum(axis=0)
+    return np.divide(raw, total, out=np.zeros_like(raw), where=total > 0).astype(np.float32)
+
+
+def fuse_naive(logodds: np.ndarray, known: np.ndarray) -> Fusion:
+    """Log-odds sum of the maps that know each cell, saturated.
+
+    >>> lo = np.array([[[2.0, 0.0]], [[2.0, -3.0]]], np.float32)
+    >>> fuse_naive(lo, lo != 0).logodds.tolist()
+    [[4.0, -3.0]]
+    """
+    fused = np.clip(logodds.sum(axis=0), -LOGODDS_LIMIT, LOGODDS_LIMIT).astype(np.float32)
+    return Fusion(fused, _normalise(known.astype(np.float32)))
+
+
+def fuse_max(logodds: np.ndarray, known: np.ndarray) -> Fusion:
+    """Occupied > free > unknown: the largest log-odds among the maps that know the cell.
+
+    >>> lo = np.array([[[3.0, -3.0, 0.0]], [[-3.0, -1.0, -2.0]]], np.float32)
+    >>> fuse_max(lo, lo != 0).logodds.tolist()
+    [[3.0, -1.0, -2.0]]
+    """
+    key = np.where(known, logodds, -np.inf)
+    idx = key.argmax(axis=0)
+    any_known = known.any(axis=0)
+    fused = np.where(any_known, np.take_along_axis(logodds, idx[None], axis=0)[0], 0.0).astype(np.float32)
+    weights = (np.arange(len(logodds))[:, None, None] == idx[None]) & any_known[None]
+    return Fusion(fused, weights.astype(np.float32))
+
+
+def _filled_quality(quality: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """NaN qualities on known cells replaced by the map's mean quality over its known cells."""
+    q = np.asarray(quality, dtype=np.float64)
+    if q.shape != known.shape:
+        raise GridMismatchError(f"quality arrays have shape {q.shape}, the maps {known.shape}")
+    out = q.copy()
+    for i in range(len(q)):
+        scored = known[i] & np.isfinite(q[i])
+        fill = float(q[i][scored].mean()) if scored.any() else 0.5
+        out[i] = np.where(np.isfinite(q[i]), q[i], fill)
+    return np.clip(out, 0.0, 1.0)
+
+
+def _softmax_weights(q: np.ndarray, known: np.ndarray, sharpness: float) -> np.ndarray:
+    z = np.where(known, sharpness * q, -np.inf)
+    top = z.max(axis=0)
+    raw = np.where(known, np.exp(z - np.where(np.isfinite(top), top, 0.0)), 0.0)
+    return _normalise(raw)
+
+
+def fuse_weighted(
+    logodds: np.ndarray, known: np.ndarray, quality: np.ndarray, params: RuleParams = DEFAULT_PARAMS
+) -> Fusion:
+    """Weighted mean of log-odds, weights a softmax of region quality (see the module docstring).
+
+    >>> lo = np.array([[[4.0]], [[-4.0]]], np.float32)
+    >>> q = np.array([[[0.9]], [[0.2]]])
+    >>> round(float(fuse_weighted(lo, lo != 0, q).logodds[0, 0]), 3)
+    3.993
+    """
+    w = _softmax_weights(_filled_quality(quality, known), known, params.sharpness)
+    return Fusion((w * logodds).sum(axis=0).astype(np.float32), w)
+
+
+def fuse_reject(
+    logodds: np.ndarray, known: np.ndarray, quality: np.ndarray, params: RuleParams = DEFAULT_PARAMS
+) -> Fusion:
+    """``weighted`` after dropping cells of maps below ``reject_below`` that another map knows better.
+
+    >>> lo = np.array([[[4.0]], [[-4.0]]], np.float32)
+    >>> q = np.array([[[0.6]], [[0.4]]])
+    >>> fuse_reject(lo, lo != 0, q).logodds.tolist()
+    [[4.0]]
+    """
+    q = _filled_quality(quality, known)
+    qk = np.where(known, q, -np.inf)
+    if len(qk) > 1:
+        order = np.sort(qk, axis=0)
+        top1, top2 = order[-1], order[-2]
+        best_other = np.where(qk >= top1[None], top2[None], top1[None])
+    else:
+        best_other = np.full_like(qk, -np.inf)
+    keep = known & ~((q < params.reject_below) & (best_other > q))
+    w = _softmax_weights(q, keep, params.sharpness)
+    return Fusion((w * logodds).sum(axis=0).astype(np.float32), w)
+
+
+@dataclass(frozen=True)
+class MergeRule:
+    """A registered rule: its id, the function, and which quality it needs.
+
+    ``quality`` is None (no quality), ``"estimated"`` (``quality.score``) or
+    ``"true"`` (``quality.true_region_quality``, needs the true map).
+    """
+
+    id: str
+    fuse: Callable[..., Fusion]
+    quality: str | None
+
+
+#: The rules by versioned id; the unversioned names (``naive``, …) mean the latest version.
+RULES: dict[str, MergeRule] = {
+    r.id: r
+    for r in (
+        MergeRule("naive-v0", fuse_naive, None),
+        MergeRule("max-v0", fuse_max, None),
+        MergeRule("weighted-v0", fuse_weighted, "estimated"),
+        MergeRule("reject-v0", fuse_reject, "estimated"),
+        MergeRule("oracle-v0", fuse_weighted, "true"),
+    )
+}
+METHODS = ("naive", "max", "weighted", "reject", "oracle")
+
+
+def get_rule(name: str) -> MergeRule:
+    """The rule for a versioned id or a plain method name (its latest version).
+
+    >>> get_rule("max").id
+    'max-v0'
+    """
+    if name in RULES:
+        return RULES[name]
+    versions = sorted(k for k in RULES if k.rsplit("-v", 1)[0] == name)
+    if versions:
+        return RULES[versions[-1]]
+    valid = [*METHODS, *RULES]
+    near = difflib.get_close_matches(name, valid, n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    raise ConfigError(f"unknown merge method {name!r}{hint} valid: {', '.join(valid)}")
+
+
+def merge_aligned(
+    grids: Sequence[OccupancyGrid],
+    method: str,
+    *,
+    quality: Sequence[np.ndarray] | None = None,
+    params: RuleParams = DEFAULT_PARAMS,
+) -> tuple[OccupancyGrid, Fusion]:
+    """Merge grids that already share one grid with a registered rule.
+
+    ``quality[i]`` is map i's region quality on that grid (estimated or true,
+    as the rule needs); rules without quality ignore it.
+
+    >>> a = OccupancyGrid.from_trinary(np.array([[100, -1], [0, -1]]), 0.1)
+    >>> b = OccupancyGrid.from_trinary(np.array([[-1, 0], [100, -1]]), 0.1)
+    >>> merge_aligned([a, b], "max")[0].trinary().tolist()
+    [[100, 0], [100, -1]]
+    """
+    rule = get_rule(method)
+    logodds, known = _stack(grids)
+    if rule.quality is None:
+        fusion = rule.fuse(logodds, known)
+    else:
+        if quality is None or len(quality) != len(grids):
+            raise ConfigError(f"merge method {method!r} needs one region-quality array per map")
+        fusion = rule.fuse(logodds, known, np.stack([np.asarray(q, np.float64) for q in quality]), params)
+    return grids[0].with_logodds(fusion.logodds), fusion
