@@ -156,7 +156,7 @@ DARK_DROP_PROB = 0.85
 
 
 class ScanNoise:
-    """Corrupts true ranges: angle jitter (before casting), range noise, spurious hits, dropouts, dark patches.
+    """Corrupts true ranges: angle jitter (before casting), range noise, spurious hits, dropouts, dark walls.
 
     A dropout returns max range (``inf``), which the mapper uses to clear space;
     a beam swallowed by a dark patch returns nothing at all (``nan``), which it skips.
@@ -182,7 +182,7 @@ class ScanNoise:
         return angles + self.rng.normal(0.0, self.p.angle_sigma_rad, len(angles))
 
     def corrupt(self, ranges: np.ndarray, pose=None, angles: np.ndarray | None = None) -> np.ndarray:
-        """Noisy ranges from true ones; ``pose`` (world) and the beams' real ``angles`` locate dark patches."""
+        """Noisy ranges from true ones; ``pose`` (world) and the beams' real ``angles`` find dark patches."""
         p, rng = self.p, self.rng
         if p.is_zero:
             return ranges

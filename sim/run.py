@@ -136,7 +136,11 @@ class Trajectory:
 
 @dataclass(frozen=True, eq=False)
 class RobotResult:
-    """One robot's output. ``map_world`` is ``map`` warped by the TRUE ``map_to_world`` onto the truth's grid."""
+    """One robot's output.
+
+    ``map`` is in the robot's own frame; ``map_world`` is ``map`` warped by the
+    TRUE ``map_to_world`` onto the truth's grid (same shape, resolution, origin).
+    """
 
     name: str
     noise_level: float | None
@@ -344,9 +348,8 @@ def run_simulation(
             if observer is not None and t >= next_record - 1e-9:
                 next_record += record_every
                 for k in range(len(robots)):
-                    observer.map(
-                        t, k, OccupancyGrid(maps[k], cfg.resolution_m, map_specs[k].origin), starts[k]
-                    )
+                    grown = crop_unknown(OccupancyGrid(maps[k], cfg.resolution_m, map_specs[k].origin), 2)
+                    observer.map(t, k, grown, starts[k])
             if cfg.stop_coverage is not None and t >= next_cover:
                 next_cover += 5.0
                 coverage = _coverage(maps, map_specs, starts, truth, truth_free, n_truth_free)
