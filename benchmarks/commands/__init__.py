@@ -1,4 +1,3 @@
 """The CLI's commands, one module per topic; importing this registers them all."""
 
-from benchmarks.commands import maps  # noqa: F401
-from benchmarks.commands import quality  # noqa: F401
+from benchmarks.commands import maps, quality, simulate  # noqa: F401
