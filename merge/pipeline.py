@@ -103,14 +103,9 @@ def read_transforms(path: str | Path, map_names: Sequence[str]) -> list[Pose2]:
     ``inverse(map_to_world_A) ∘ map_to_world_i``.
     """
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise MapFormatError("transform file not found", path=path) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise MapFormatError(f"transform file is not valid JSON: {exc}", path=path) from None
-    if isinstance(doc, dict) and "robots" in doc:
-        to_world = [_world_pose(doc["robots"], Path(n).name, path) for n in map_names]
+    doc = _read_json(path)
+    if is_run_document(doc):
+        to_world = run_map_to_world(path, map_names)
         return [to_world[0].inverse().compose(w) for w in to_world[1:]]
     items = doc if isinstance(doc, list) else [doc]
     if len(items) != len(map_names) - 1:
@@ -120,6 +115,29 @@ def read_transforms(path: str | Path, map_names: Sequence[str]) -> list[Pose2]:
             path=path,
         )
     return [_pose(item, path) for item in items]
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MapFormatError("transform file not found", path=path) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MapFormatError(f"transform file is not valid JSON: {exc}", path=path) from None
+
+
+def is_run_document(doc) -> bool:
+    """Whether a parsed transform file is a ``run.json`` of ``gridmerge simulate``."""
+    return isinstance(doc, dict) and "robots" in doc
+
+
+def run_map_to_world(path: str | Path, map_names: Sequence[str]) -> list[Pose2]:
+    """Each named map's frame in the world of a ``run.json`` (identity for ``robot_K.world.yaml``)."""
+    path = Path(path)
+    doc = _read_json(path)
+    if not is_run_document(doc):
+        raise MapFormatError("not a run.json of gridmerge simulate (no 'robots')", path=path)
+    return [_world_pose(doc["robots"], Path(n).name, path) for n in map_names]
 
 
 def _pose(item, path: Path) -> Pose2:

@@ -1,0 +1,136 @@
+"""Properties of the merge rules on random aligned grids, with explicit quality arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
+from merge import METHODS, RuleParams, get_rule, merge_aligned
+
+RULES_WITH_QUALITY = ("weighted", "reject", "oracle")
+
+
+def random_grid(rng: np.random.Generator, shape=(24, 30), unknown=0.4) -> OccupancyGrid:
+    lo = rng.uniform(-LOGODDS_LIMIT, LOGODDS_LIMIT, shape).astype(np.float32)
+    lo[rng.random(shape) < unknown] = 0.0
+    return OccupancyGrid(lo, 0.05)
+
+
+def random_quality(rng: np.random.Generator, shape=(24, 30)) -> np.ndarray:
+    q = rng.random(shape).astype(np.float32)
+    q[rng.random(shape) < 0.1] = np.nan
+    return q
+
+
+def merge(method, grids, qualities):
+    return merge_aligned(grids, method, quality=qualities if get_rule(method).quality else None)
+
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=seeds)
+@pytest.mark.parametrize("method", METHODS)
+def test_self_merge_gives_the_map_back(method, seed):
+    rng = np.random.default_rng(seed)
+    g, q = random_grid(rng), random_quality(rng)
+    out, _ = merge(method, [g, g], [q, q])
+    known = g.known
+    assert np.array_equal(out.known, known)
+    expected = np.clip(2 * g.logodds, -LOGODDS_LIMIT, LOGODDS_LIMIT) if method == "naive" else g.logodds
+    np.testing.assert_allclose(out.logodds[known], expected[known], rtol=1e-6, atol=1e-6)
+    assert np.array_equal(out.occupied, g.occupied) and np.array_equal(out.free, g.free)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=seeds)
+@pytest.mark.parametrize("method", METHODS)
+def test_unknown_never_overrides_known(method, seed):
+    rng = np.random.default_rng(seed)
+    a = random_grid(rng)
+    b_lo = random_grid(rng).logodds.copy()
+    b_lo[a.known] = 0.0  # B knows nothing where A knows something
+    b = a.with_logodds(b_lo)
+    out, fusion = merge(method, [a, b], [random_quality(rng), random_quality(rng)])
+    np.testing.assert_array_equal(out.logodds[a.known], a.logodds[a.known])
+    np.testing.assert_array_equal(out.logodds[b.known], b.logodds[b.known])  # one-map regions are copied
+    assert np.all(out.logodds[~(a.known | b.known)] == 0)
+    assert sum(fusion.shares()) == pytest.approx(1.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=seeds)
+def test_max_is_commutative(seed):
+    rng = np.random.default_rng(seed)
+    a, b, c = random_grid(rng), random_grid(rng), random_grid(rng)
+    ref = merge_aligned([a, b, c], "max")[0]
+    for order in ([b, a, c], [c, b, a]):
+        assert merge_aligned(order, "max")[0] == ref
+
+
+def test_max_prefers_occupied_over_free_over_unknown():
+    a = OccupancyGrid.from_trinary(np.array([[100, 0, -1, 0]]), 0.1)
+    b = OccupancyGrid.from_trinary(np.array([[0, 100, 0, -1]]), 0.1)
+    assert merge_aligned([a, b], "max")[0].trinary().tolist() == [[100, 100, 0, 0]]
+
+
+def test_weighted_follows_the_quality_difference():
+    a = OccupancyGrid(np.full((1, 3), 4.0, np.float32), 0.1)
+    b = OccupancyGrid(np.full((1, 3), -4.0, np.float32), 0.1)
+    qa = np.array([[0.9, 0.5, 0.1]], np.float32)
+    qb = np.array([[0.1, 0.5, 0.9]], np.float32)
+    out, fusion = merge_aligned([a, b], "weighted", quality=[qa, qb], params=RuleParams(sharpness=10.0))
+    w = 1 / (1 + np.exp(-10 * 0.8))  # the documented logistic of the difference
+    np.testing.assert_allclose(fusion.weights[0, 0], [w, 0.5, 1 - w], rtol=1e-6)
+    np.testing.assert_allclose(out.logodds[0], [4 * (2 * w - 1), 0.0, -4 * (2 * w - 1)], rtol=1e-5, atol=1e-6)
+    # Only the difference matters, not the level.
+    out2, _ = merge_aligned([a, b], "weighted", quality=[qa * 0.5, qb * 0.5 + 0.0], params=RuleParams(5.0))
+    out3, _ = merge_aligned(
+        [a, b], "weighted", quality=[qa * 0.5 + 0.3, qb * 0.5 + 0.3], params=RuleParams(5.0)
+    )
+    np.testing.assert_allclose(out2.logodds, out3.logodds, rtol=1e-5, atol=1e-6)
+
+
+def test_reject_drops_the_poorer_map_only_below_the_threshold():
+    a = OccupancyGrid(np.full((1, 3), 4.0, np.float32), 0.1)
+    b = OccupancyGrid(np.full((1, 3), -4.0, np.float32), 0.1)
+    qa = np.array([[0.45, 0.7, 0.45]], np.float32)
+    qb = np.array([[0.40, 0.6, 0.45]], np.float32)
+    out, fusion = merge_aligned([a, b], "reject", quality=[qa, qb])
+    assert fusion.weights[1, 0, 0] == 0 and out.logodds[0, 0] == 4.0  # B below 0.5 and A better: dropped
+    assert 0 < fusion.weights[1, 0, 1] < 0.5  # both above the threshold: weighted
+    assert fusion.weights[0, 0, 2] == pytest.approx(0.5)  # equal qualities: nobody is dropped
+
+
+def test_nan_quality_falls_back_to_the_maps_mean():
+    a = OccupancyGrid(np.full((1, 2), 4.0, np.float32), 0.1)
+    b = OccupancyGrid(np.full((1, 2), -4.0, np.float32), 0.1)
+    _, fusion = merge_aligned([a, b], "weighted", quality=[np.array([[0.9, np.nan]]), np.array([[0.1, 0.1]])])
+    assert fusion.weights[0, 0, 1] == pytest.approx(fusion.weights[0, 0, 0])
+
+
+def test_n_maps_are_fused_jointly_order_free():
+    rng = np.random.default_rng(3)
+    grids = [random_grid(rng) for _ in range(4)]
+    quals = [random_quality(rng) for _ in range(4)]
+    for method in ("naive", "weighted", "reject"):
+        ref = merge(method, grids, quals)[0]
+        perm = [2, 0, 3, 1]
+        got = merge(method, [grids[i] for i in perm], [quals[i] for i in perm])[0]
+        np.testing.assert_allclose(got.logodds, ref.logodds, rtol=1e-5, atol=1e-5)
+
+
+def test_bad_inputs():
+    g = OccupancyGrid(np.zeros((2, 2), np.float32), 0.1)
+    with pytest.raises(ConfigError, match="valid: naive"):
+        get_rule("wieghted")
+    with pytest.raises(GridMismatchError):
+        merge_aligned([g, OccupancyGrid(np.zeros((2, 3), np.float32), 0.1)], "max")
+    with pytest.raises(ConfigError, match="region-quality"):
+        merge_aligned([g, g], "weighted")
+    with pytest.raises(ConfigError):
+        RuleParams(sharpness=-1.0)
