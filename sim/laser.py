@@ -116,6 +116,8 @@ class RasterCaster:
         self.radii = laser.range_min_m + self.step_m * (np.arange(n) + 1)
         # The hit lies between the previous sample and this one: report the middle.
         self._ranges = np.where(self.radii < laser.range_max_m, self.radii - 0.5 * self.step_m, np.inf)
+        edges = [0] + [int(np.searchsorted(self.radii, d)) for d in (1.5, 3.5)] + [n]
+        self._bands = [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
         self._n_dir = int(angle_steps)
         phi = np.arange(self._n_dir) * (2 * math.pi / self._n_dir)
         rr = self.radii / spec.resolution_m
@@ -134,13 +136,23 @@ class RasterCaster:
         idx = np.rint(theta * (self._n_dir / (2 * math.pi))).astype(np.int64) % self._n_dir
         inv = 1.0 / spec.resolution_m
         # cv2 samples pixel centres at integer coordinates; cell (r, c) is centred at (c, r) there.
-        xy = self._offsets[idx]
-        xy += np.array(
-            [(pose.x - spec.origin.x) * inv - 0.5, (pose.y - spec.origin.y) * inv - 0.5], np.float32
+        shift = np.complex64(
+            complex((pose.x - spec.origin.x) * inv - 0.5, (pose.y - spec.origin.y) * inv - 0.5)
         )
         src = self.raster if raster is None else raster
-        hits = cv2.remap(src, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        hits = hits.view(bool)  # the raster holds 0/1; bool's argmax stops at the first hit
-        first = hits.argmax(axis=1)
-        has = hits[np.arange(len(idx)), first]
-        return np.where(has, self._ranges[first], np.inf)
+        out = np.full(len(idx), np.inf)
+        active = np.arange(len(idx))
+        # Near samples first; only beams still without a hit go on to the next band of ranges.
+        for a, b in self._bands:
+            xy = self._offsets[idx[active], a:b]
+            xy_c = xy.view(np.complex64)  # adding (x, y) pairs: broadcasting over an axis of 2 is slow
+            xy_c += shift
+            hits = cv2.remap(src, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            hits = hits.view(bool)  # the raster holds 0/1; bool's argmax stops at the first hit
+            first = hits.argmax(axis=1)
+            has = hits[np.arange(len(active)), first]
+            out[active[has]] = self._ranges[a + first[has]]
+            active = active[~has]
+            if active.size == 0:
+                break
+        return out

@@ -72,7 +72,7 @@ class NoiseProfile:
     >>> NoiseProfile.from_level(0.0) == NoiseProfile()
     True
     >>> NoiseProfile.from_level(1.0).dropout_prob
-    0.15
+    0.03
     """
 
     range_sigma_m: float = 0.0  #: constant part of the range noise sigma

@@ -30,11 +30,13 @@ def reachable_free(
 ) -> np.ndarray:
     """Boolean mask of the free cells reachable from ``starts_xy``.
 
-    Without starts it is the world's interior: the largest free region that
-    does not touch the grid's border.
+    Without starts it is the world's interior: the region of its
+    ``interior_xy``, else the largest free region that does not touch the grid's border.
     """
     occ = world.rasterize(spec) if occupied is None else occupied
     n, lab, stats = _components(~occ)
+    if (starts_xy is None or not len(starts_xy)) and world.interior_xy is not None:
+        starts_xy = [world.interior_xy]
     if starts_xy is not None and len(starts_xy):
         rc = np.floor(spec.world_to_cell(np.asarray(starts_xy, np.float64).reshape(-1, 2))).astype(int)
         h, w = spec.shape

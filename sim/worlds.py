@@ -40,7 +40,8 @@ class World:
     radius per row in ``radii`` (a wall is the capsule around the segment);
     ``polygons`` are filled, each a float64 ``(K, 2)`` ring (convex ones become
     pymunk polygons, others a chain of segments); ``bounds`` is
-    ``(xmin, ymin, xmax, ymax)`` around all of it.
+    ``(xmin, ymin, xmax, ymax)`` around all of it. ``interior_xy`` is a point
+    of the space robots live in; without it that is the largest enclosed region.
     """
 
     id: str
@@ -50,6 +51,7 @@ class World:
     polygons: tuple[np.ndarray, ...] = ()
     bounds: tuple[float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0))
     source: str = "procedural"
+    interior_xy: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         seg = np.asarray(self.segments, np.float64).reshape(-1, 4)
@@ -96,18 +98,12 @@ class World:
         for (x0, y0, x1, y1), r in zip(self.segments, self.radii, strict=True):
             reach = max(r + grow_cells * res, 0.71 * res)
             _stamp_capsule(occ, spec, (x0, y0), (x1, y1), reach)
-        if self.polygons:
-            canvas = np.zeros((h, w), np.uint8)
-            for poly in self.polygons:
-                rc = spec.world_to_cell(poly)
-                # cv2 puts pixel centres at integers, our cell coordinates at +0.5; 8 bits of subpixel shift.
-                pts = np.rint((rc[:, ::-1] - 0.5) * 256).astype(np.int32)
-                cv2.fillPoly(canvas, [pts], 1, lineType=cv2.LINE_8, shift=8)
-                if grow_cells > 0:
-                    ring = np.concatenate([poly, poly[:1]])
-                    for a, b in zip(ring[:-1], ring[1:], strict=True):
-                        _stamp_capsule(occ, spec, a, b, max(grow_cells, 0.71) * res)
-            occ |= canvas.astype(bool)
+        for poly in self.polygons:
+            _stamp_polygon(occ, spec, poly)
+            if grow_cells > 0:
+                ring = np.concatenate([poly, poly[:1]])
+                for a, b in zip(ring[:-1], ring[1:], strict=True):
+                    _stamp_capsule(occ, spec, a, b, max(grow_cells, 0.71) * res)
         return occ
 
     def wall_count(self) -> int:
@@ -136,6 +132,26 @@ def _stamp_capsule(occ: np.ndarray, spec: GridSpec, a, b, reach: float) -> None:
     t = np.clip((px * dx + py * dy) / L2, 0.0, 1.0) if L2 > 0 else np.zeros((len(ys), len(xs)))
     d2 = (px - t * dx) ** 2 + (py - t * dy) ** 2
     occ[r0:r1, c0:c1] |= d2 <= reach * reach
+
+
+def _stamp_polygon(occ: np.ndarray, spec: GridSpec, poly: np.ndarray) -> None:
+    """Mark cells whose centres lie inside ``poly`` (exactly, unlike cv2.fillPoly's boundary pixels)."""
+    from matplotlib.path import Path as MplPath
+
+    res = spec.resolution_m
+    ox, oy = spec.origin.x, spec.origin.y
+    h, w = occ.shape
+    c0 = max(int(math.floor((poly[:, 0].min() - ox) / res)), 0)
+    c1 = min(int(math.floor((poly[:, 0].max() - ox) / res)) + 1, w)
+    r0 = max(int(math.floor((poly[:, 1].min() - oy) / res)), 0)
+    r1 = min(int(math.floor((poly[:, 1].max() - oy) / res)) + 1, h)
+    if c0 >= c1 or r0 >= r1:
+        return
+    xs = ox + (np.arange(c0, c1) + 0.5) * res
+    ys = oy + (np.arange(r0, r1) + 0.5) * res
+    gx, gy = np.meshgrid(xs, ys)
+    inside = MplPath(poly).contains_points(np.stack([gx.ravel(), gy.ravel()], -1))
+    occ[r0:r1, c0:c1] |= inside.reshape(gx.shape)
 
 
 # -- building blocks ------------------------------------------------------------------
@@ -336,7 +352,9 @@ def _cave_v0(seed: int) -> World:
         rock = lab != biggest
     grid = OccupancyGrid(np.where(rock, 5.0, -5.0).astype(np.float32), cell)
     world = world_from_grid(grid, "cave-v0", smooth_px=0.8)
-    return World("cave-v0", seed, world.segments, np.full(len(world.segments), 0.03), source="procedural")
+    return World(
+        "cave-v0", seed, world.segments, np.full(len(world.segments), 0.03), interior_xy=world.interior_xy
+    )
 
 
 def _frame(h: int, w: int, k: int) -> np.ndarray:
@@ -388,7 +406,20 @@ def world_from_grid(grid: OccupancyGrid, world_id: str, *, smooth_px: float = 0.
         segs.append(np.concatenate([ring[:-1], ring[1:]], axis=1))
     seg = np.concatenate(segs)
     seg = seg[np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) > 1e-9] if len(seg) > 1 else seg
-    return World(world_id, None, seg, np.full(len(seg), 0.5 * grid.resolution_m), source="map")
+    # The robots' space: the deepest point of the largest free region (unknown pockets are not it).
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(grid.free.astype(np.uint8), connectivity=4)
+    biggest = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    depth = cv2.distanceTransform(biggest.astype(np.uint8), cv2.DIST_L2, 5)
+    r, c = np.unravel_index(int(np.argmax(depth)), depth.shape)
+    x, y = grid.cell_to_world(np.array([r + 0.5, c + 0.5]))
+    return World(
+        world_id,
+        None,
+        seg,
+        np.full(len(seg), 0.5 * grid.resolution_m),
+        source="map",
+        interior_xy=(float(x), float(y)),
+    )
 
 
 def world_from_map(path: str | Path, *, resolution_m: float | None = None) -> World:
