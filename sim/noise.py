@@ -69,7 +69,7 @@ PRESETS: dict[str, tuple[float, float, float, float, float]] = {
 class NoiseProfile:
     """Every noise component of one robot (SI units; probabilities per beam, rates per second).
 
-    >>> NoiseProfile.from_level(0.0) == NoiseProfile()
+    >>> NoiseProfile.from_level(0.0).is_zero
     True
     >>> NoiseProfile.from_level(1.0).dropout_prob
     0.03
