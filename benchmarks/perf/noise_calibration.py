@@ -69,6 +69,39 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def picture(path: str, levels=(0.0, 0.5, 1.0), seed: int = 0, duration_s: float = 60.0) -> None:
+    """The truth and one robot's world-aligned map at each level, side by side, as a PNG."""
+    import cv2
+
+    from mapping import atomic_write_bytes
+    from mapping.io import grid_to_pixels
+
+    panels, truth = [], None
+    for lv in levels:
+        res = run_simulation(
+            SimConfig(
+                world="office-v0",
+                robots=1,
+                noise_levels=lv,
+                seed=seed,
+                duration_s=duration_s,
+                stop_coverage=None,
+            )
+        )
+        truth = res.truth
+        panels.append((f"level {lv:g}", grid_to_pixels(res.robots[0].map_world)))
+    panels.insert(0, ("truth", grid_to_pixels(truth)))
+    tiles = []
+    for label, img in panels:
+        tile = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        tile = cv2.copyMakeBorder(tile, 28, 4, 4, 4, cv2.BORDER_CONSTANT, value=(255, 255, 255))
+        cv2.putText(tile, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(tile)
+    ok, png = cv2.imencode(".png", np.concatenate(tiles, axis=1))
+    assert ok
+    atomic_write_bytes(path, png.tobytes())
+
+
 def main() -> None:
     import argparse
 
@@ -77,7 +110,11 @@ def main() -> None:
     p.add_argument("--markdown", action="store_true", help="print the docs table")
     p.add_argument("--seeds", type=int, default=6)
     p.add_argument("--duration", type=float, default=60.0)
+    p.add_argument("--picture", metavar="PNG", help="only draw the truth and maps at levels 0, 0.5, 1")
     args = p.parse_args()
+    if args.picture:
+        picture(args.picture, duration_s=args.duration)
+        return
     result = calibrate(args.seeds, args.duration)
     if args.json:
         sys.stdout.write(json.dumps(result) + "\n")
