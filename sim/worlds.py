@@ -136,8 +136,6 @@ def _stamp_capsule(occ: np.ndarray, spec: GridSpec, a, b, reach: float) -> None:
 
 def _stamp_polygon(occ: np.ndarray, spec: GridSpec, poly: np.ndarray) -> None:
     """Mark cells whose centres lie inside ``poly`` (exactly, unlike cv2.fillPoly's boundary pixels)."""
-    from matplotlib.path import Path as MplPath
-
     res = spec.resolution_m
     ox, oy = spec.origin.x, spec.origin.y
     h, w = occ.shape
@@ -147,11 +145,17 @@ def _stamp_polygon(occ: np.ndarray, spec: GridSpec, poly: np.ndarray) -> None:
     r1 = min(int(math.floor((poly[:, 1].max() - oy) / res)) + 1, h)
     if c0 >= c1 or r0 >= r1:
         return
-    xs = ox + (np.arange(c0, c1) + 0.5) * res
-    ys = oy + (np.arange(r0, r1) + 0.5) * res
-    gx, gy = np.meshgrid(xs, ys)
-    inside = MplPath(poly).contains_points(np.stack([gx.ravel(), gy.ravel()], -1))
-    occ[r0:r1, c0:c1] |= inside.reshape(gx.shape)
+    px = (ox + (np.arange(c0, c1) + 0.5) * res)[None, :]
+    py = (oy + (np.arange(r0, r1) + 0.5) * res)[:, None]
+    inside = np.zeros((r1 - r0, c1 - c0), bool)
+    # Even-odd rule: count the edges that cross the horizontal ray to the right of each centre.
+    for (xa, ya), (xb, yb) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        if ya == yb:
+            continue
+        spans = (ya > py) != (yb > py)
+        x_cross = xa + (py - ya) * (xb - xa) / (yb - ya)
+        inside ^= spans & (px < x_cross)
+    occ[r0:r1, c0:c1] |= inside
 
 
 # -- building blocks ------------------------------------------------------------------
