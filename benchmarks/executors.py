@@ -21,7 +21,12 @@ EXECUTORS = ("local", "ray")
 
 
 def _init_worker() -> None:
-    """One BLAS/torch thread per worker process: the pool already uses every core."""
+    """One BLAS/torch thread for every trial, wherever it runs.
+
+    The pool already uses every core, and float32 reductions summed by a
+    different number of threads differ in their last bits: with one thread
+    everywhere, inline, pool and Ray runs give the same bytes.
+    """
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         import torch
@@ -66,6 +71,7 @@ def run_all(
     if executor == "ray":
         yield from _run_ray(fn, items, workers=workers, address=address)
     elif workers == 1:
+        _init_worker()
         for item in items:
             yield item, fn(item)
     else:

@@ -235,3 +235,59 @@ class SimRecorder:
                 self.r.log_path(
                     f"robots/{rob.name}/path/est", np.array(self._est[k]), color=(0, 0, 0), radius_m=0.02
                 )
+
+
+# -- the benchmark's recording ----------------------------------------------------------
+BENCH_TIMELINE = "trial"
+
+
+def bench_blueprint(n_robots: int, methods: Sequence[str]):
+    """The viewer layout: truth, robot maps and heatmaps, merges side by side; ψ plot below."""
+    import rerun.blueprint as rrb
+
+    maps = [rrb.Spatial2DView(origin="bench/truth", name="truth")]
+    for i in range(n_robots):
+        maps.append(rrb.Spatial2DView(origin=f"bench/robot_{i}/map", name=f"robot {i}"))
+        maps.append(rrb.Spatial2DView(origin=f"bench/robot_{i}/quality", name=f"robot {i} quality"))
+    merges = [rrb.Spatial2DView(origin=f"bench/merged/{m}", name=m) for m in methods]
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(*maps),
+            rrb.Horizontal(*merges),
+            rrb.TimeSeriesView(origin="bench/psi", name="ψ per rule (cells, observed area)"),
+            row_shares=[2, 2, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+def record_bench(path: str | Path, trials: Sequence[dict]) -> Path:
+    """Record benchmark trials (snapshots from :func:`benchmarks.trial.load_snapshot`).
+
+    Entity paths, on the ``trial`` sequence timeline (one step per recorded trial)::
+
+        bench/truth                 the true map
+        bench/robot_<i>/map         robot i's map on the truth's grid
+        bench/robot_<i>/quality     its CNN region-quality heatmap (green good, red poor)
+        bench/merged/<rule>         each rule's merged map
+        bench/psi/<rule>            ψ of each rule against the truth (scalar)
+        bench/info                  the trial's key and noise levels (text)
+    """
+    path = Path(path)
+    n_robots = max((len(t["inputs"]) for t in trials), default=0)
+    methods = list(trials[0]["merged"]) if trials else []
+    with Recorder(path, "gridmerge-bench") as rec:
+        rec.rec.send_blueprint(bench_blueprint(n_robots, methods))
+        for k, t in enumerate(trials):
+            rec.set_sequence(BENCH_TIMELINE, k)
+            rec.log_grid("bench/truth", t["truth"])
+            for i, (g, rgb) in enumerate(zip(t["inputs"], t["heatmaps"], strict=True)):
+                rec.log_grid(f"bench/robot_{i}/map", g)
+                rec.rec.log(f"bench/robot_{i}/quality", grid_transform(g))
+                rec.rec.log(f"bench/robot_{i}/quality", rr.Image(rgb, color_model="RGB"))
+            for m, g in t["merged"].items():
+                rec.log_grid(f"bench/merged/{m}", g)
+                rec.log_scalar(f"bench/psi/{m}", t["psi"][m])
+            levels = ", ".join(f"{v:g}" for v in t["noise_levels"])
+            rec.log_text("bench/info", f"**{t['key']}**, noise levels {levels}", static=False)
+    return path

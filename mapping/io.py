@@ -37,6 +37,8 @@ MODES = ("trinary", "scale", "raw")
 #: The grey map_saver writes for unknown cells.
 UNKNOWN_PIXEL = 205
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 class MapWarning(UserWarning):
@@ -66,6 +68,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; a result file should read like any other
     except OSError as exc:
         raise OutputError(f"cannot write here: {exc.strerror or exc}", path=path) from exc
     try:
