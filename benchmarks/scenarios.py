@@ -72,7 +72,7 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
-        Preset("quick", tuple(SCENARIOS), trials_per_world=2, duration_s=40.0),
+        Preset("quick", tuple(SCENARIOS), trials_per_world=4, duration_s=40.0),
         Preset("full", tuple(SCENARIOS), trials_per_world=40, duration_s=90.0),
         # For tests and smoke checks: one scenario, one world, a few short trials.
         Preset("smoke", ("hetero-pair-v0",), trials_per_world=3, duration_s=15.0, worlds=("office-v0",)),
