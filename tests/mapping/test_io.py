@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import shutil
+import struct
 import warnings
+import zlib
 from pathlib import Path
 
 import cv2
@@ -65,25 +67,39 @@ def _save_png(path: Path, img: np.ndarray) -> None:
     path.write_bytes(buf.tobytes())
 
 
+def _png_grey_alpha(grey: np.ndarray, alpha: np.ndarray) -> bytes:
+    """A true 2-channel (grey+alpha, colour type 4) PNG, which OpenCV cannot write."""
+    h, w = grey.shape
+    pixels = np.dstack([grey, alpha]).astype(np.uint8)
+    raw = b"".join(b"\x00" + pixels[r].tobytes() for r in range(h))
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 4, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw))
+        + chunk(b"IEND", b"")
+    )
+
+
 @pytest.mark.parametrize("kind", ["grey", "grey16", "rgb", "rgba", "grey_alpha"])
 def test_png_variants_like_map_server(kind, tmp_path):
     """Colours average over channels; a transparent pixel is unknown in scale mode."""
     grey = np.array([[0, 254, 205, 128]], np.uint8)
-    if kind == "grey":
-        img = grey
-    elif kind == "grey16":
-        img = grey.astype(np.uint16) * 257
-    elif kind == "rgb":
-        img = np.dstack([grey] * 3)
-    else:
-        img = np.dstack([grey] * 3 + [np.array([[255, 255, 255, 0]], np.uint8)])
-        if kind == "grey_alpha":
-            img = img[..., [0, 3]]
+    alpha = np.array([[255, 255, 255, 0]], np.uint8)
     if kind == "grey_alpha":
-        pytest.importorskip("cv2")
-        # OpenCV cannot write 2-channel PNGs; compose one from an RGBA file's pixels via the reader.
-        img = np.dstack([grey] * 3 + [np.array([[255, 255, 255, 0]], np.uint8)])
-    _save_png(tmp_path / "m.png", img)
+        (tmp_path / "m.png").write_bytes(_png_grey_alpha(grey, alpha))
+    else:
+        img = {
+            "grey": grey,
+            "grey16": grey.astype(np.uint16) * 257,
+            "rgb": np.dstack([grey] * 3),
+            "rgba": np.dstack([grey] * 3 + [alpha]),
+        }[kind]
+        _save_png(tmp_path / "m.png", img)
     g = read_image_map(tmp_path / "m.png", 0.05, mode="scale")
     assert g.trinary()[0, :3].tolist() == [100, 0, -1]
     has_alpha = kind in ("rgba", "grey_alpha")
