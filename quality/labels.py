@@ -63,7 +63,7 @@ MAX_SHIFT_CELLS = 2
 #: Truth cells farther than this (L1, cells) from every known map cell are not asked about.
 TRUTH_REACH_CELLS = 2
 #: A fragment is good when its local ψ (cells) is at most this (calibration: docs/quality.md).
-GOOD_PSI_CELLS = 1.0
+GOOD_PSI_CELLS = 1.5
 
 
 @dataclass(frozen=True)

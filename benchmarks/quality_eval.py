@@ -1,0 +1,274 @@
+"""The map-quality evaluation report: held-out worlds, rank correlation with ψ, baselines, real maps.
+
+``python -m benchmarks.quality_eval [--out DIR] [--model M] [--runs-per-level K] [--json]``
+simulates held-out maps (world seeds >= 1,000,000, reserved for evaluation
+and never used for training) over every world id and the noise levels 0, 0.1,
+..., 1, then reports:
+
+1. fragment accuracy of the model against the auto-labels on those maps,
+   overall and per noise level, and against labels made *without* the local
+   shift search (the effect of that choice);
+2. the Spearman correlation between the map score and ψ against the truth
+   (masked to what the map observed, as the labels are; the unmasked figure too);
+3. the same correlation for each no-reference baseline (:mod:`quality.baselines`);
+4. the score and a heatmap of every map in ``../shared/real_maps``.
+
+It writes ``DIR/report.md``, ``DIR/report.json``, a scatter plot of score
+against ψ and the heatmaps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from benchmarks.datasets import EVAL_SEED_MIN
+from mapping import (
+    MapWarning,
+    OccupancyGrid,
+    atomic_write_bytes,
+    check_writable_dir,
+    read_image_map,
+    read_map,
+)
+from quality import LabelConfig, label_fragments, load_model, picture_distance, score, write_heatmap
+from quality.baselines import BASELINES
+from quality.fragments import to_model_resolution
+from quality.metrics import l1_distance_to
+
+NOISE_LEVELS = tuple(round(0.1 * i, 1) for i in range(11))
+REAL_MAPS = Path(
+    os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[1].parent / "shared" / "real_maps")
+)
+#: Maps in the real-map folder without a YAML, with the resolution their source gives.
+BARE_IMAGES_M = {"willow_garage/willow-full.pgm": 0.1}
+
+
+def held_out_maps(runs_per_level: int, duration_s: float):
+    """Yield (record, map on the truth's grid, truth) for every held-out simulation."""
+    from sim import SimConfig, run_simulation, world_ids
+
+    for w_i, world in enumerate(world_ids()):
+        for l_i, level in enumerate(NOISE_LEVELS):
+            for k in range(runs_per_level):
+                world_seed = EVAL_SEED_MIN + 1000 * w_i + 100 * k + l_i
+                cfg = SimConfig(
+                    world=world,
+                    world_seed=world_seed,
+                    robots=1,
+                    noise_levels=(level,),
+                    seed=EVAL_SEED_MIN + world_seed,
+                    duration_s=duration_s,
+                )
+                result = run_simulation(cfg)
+                rec = {"world": world, "world_seed": world_seed, "sim_seed": cfg.seed, "noise_level": level}
+                yield rec, result.robots[0].map_world, result.truth
+
+
+def observed_mask(grid: OccupancyGrid, reach_cells: int) -> np.ndarray:
+    """Cells within ``reach_cells`` of a known cell: where the truth is asked about (as in the labels)."""
+    return l1_distance_to(grid.known) <= reach_cells
+
+
+def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
+    """Score, ψ, baselines and fragment agreement for one held-out map."""
+    report = score(grid, model=model)
+    g, t = to_model_resolution(grid, model.resolution_m), to_model_resolution(truth, model.resolution_m)
+    lab = label_fragments(g, t, report.positions)
+    lab_no_shift = label_fragments(g, t, report.positions, LabelConfig(max_shift_cells=0))
+    pred = report.fragment_good >= 0.5
+    mask = observed_mask(grid, LabelConfig().truth_reach_cells)
+    return {
+        "score": report.score,
+        "fragments": report.fragments,
+        "psi_cells": picture_distance(truth, grid, mask=mask).psi_cells,
+        "psi_unmasked_cells": picture_distance(truth, grid).psi_cells,
+        "baselines": {name: fn(grid) for name, fn in BASELINES.items()},
+        "correct": int((pred == lab.good).sum()),
+        "correct_no_shift": int((pred == lab_no_shift.good).sum()),
+        "good_labels": int(lab.good.sum()),
+        "good_labels_no_shift": int(lab_no_shift.good.sum()),
+    }
+
+
+def spearman(x, y) -> float:
+    return float(spearmanr(np.asarray(x, float), np.asarray(y, float)).statistic)
+
+
+def real_map_paths() -> list[tuple[str, Path]]:
+    if not REAL_MAPS.is_dir():
+        return []
+    out = [(str(p.relative_to(REAL_MAPS)), p) for p in sorted(REAL_MAPS.glob("*/*.yaml"))]
+    out += [(name, REAL_MAPS / name) for name in BARE_IMAGES_M if (REAL_MAPS / name).is_file()]
+    return out
+
+
+def load_real(name: str, path: Path) -> OccupancyGrid:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)  # relocated images, remapped greys: expected here
+        if name in BARE_IMAGES_M:
+            return read_image_map(path, BARE_IMAGES_M[name])
+        return read_map(path)
+
+
+def scatter_png(rows: list[dict]) -> bytes:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    sc = ax.scatter(
+        [r["psi_cells"] for r in rows],
+        [r["score"] for r in rows],
+        c=[r["noise_level"] for r in rows],
+        cmap="viridis",
+    )
+    fig.colorbar(sc, label="noise level")
+    ax.set_xlabel("ψ against the truth (cells, observed area)")
+    ax.set_ylabel("CNN map score")
+    ax.set_title("held-out simulated maps")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def markdown(summary: dict) -> str:
+    s = summary
+    lines = [
+        "# Map quality without the truth: evaluation",
+        "",
+        f"Model: `{s['model']}`. Held-out maps: {s['maps']} (world seeds >= {EVAL_SEED_MIN:,}, "
+        f"worlds {', '.join(s['worlds'])}, noise levels 0-1). Command: `{s['command']}`.",
+        "",
+        "## 1. Fragment accuracy on held-out worlds",
+        "",
+        "| labels | fragments | accuracy |",
+        "|---|---|---|",
+        f"| with local shift search (training labels) | {s['fragments']} | {s['fragment_accuracy']:.3f} |",
+        f"| without shift search | {s['fragments']} | {s['fragment_accuracy_no_shift']:.3f} |",
+        "",
+        "| noise level | fragments | accuracy | good labels | good labels without shift search |",
+        "|---|---|---|---|---|",
+    ]
+    for lv, d in s["per_noise_level"].items():
+        lines.append(
+            f"| {lv} | {d['fragments']} | {d['accuracy']:.3f} | {d['good_share']:.3f} "
+            f"| {d['good_share_no_shift']:.3f} |"
+        )
+    lines += [
+        "",
+        "## 2-3. Spearman correlation with ψ over held-out maps",
+        "",
+        "| quality estimate | Spearman ρ vs ψ (observed area) | ρ vs ψ (unmasked) |",
+        "|---|---|---|",
+    ]
+    for name, d in s["spearman"].items():
+        lines.append(f"| {name} | {d['psi']:+.3f} | {d['psi_unmasked']:+.3f} |")
+    lines += [
+        "",
+        "![score vs psi](score_vs_psi.png)",
+        "",
+        "## 4. Real maps",
+        "",
+        "| map | cells | resolution (m) | score | fragments | heatmap |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in s["real_maps"]:
+        sc = "n/a" if r["score"] is None else f"{r['score']:.3f}"
+        lines.append(
+            f"| {r['map']} | {r['shape'][1]}x{r['shape'][0]} | {r['resolution_m']:g} | {sc} "
+            f"| {r['fragments']} | [png]({r['heatmap']}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("gridmerge-results/quality_eval"))
+    p.add_argument("--model", type=Path, default=None, help="checkpoint (default: the shipped model)")
+    p.add_argument("--runs-per-level", type=int, default=1, help="held-out runs per world and noise level")
+    p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    args = p.parse_args(argv)
+    out = check_writable_dir(args.out)
+    model = load_model(args.model)
+    rows = []
+    for rec, grid, truth in held_out_maps(args.runs_per_level, args.duration):
+        rows.append({**rec, **evaluate_map(model, grid, truth)})
+    scored = [r for r in rows if r["score"] is not None]
+    n_frag = sum(r["fragments"] for r in rows)
+    per_level = {}
+    for lv in NOISE_LEVELS:
+        sel = [r for r in rows if r["noise_level"] == lv]
+        f = sum(r["fragments"] for r in sel)
+        per_level[f"{lv:.1f}"] = {
+            "fragments": f,
+            "accuracy": sum(r["correct"] for r in sel) / max(f, 1),
+            "good_share": sum(r["good_labels"] for r in sel) / max(f, 1),
+            "good_share_no_shift": sum(r["good_labels_no_shift"] for r in sel) / max(f, 1),
+        }
+    psi = [r["psi_cells"] for r in scored]
+    psi_u = [r["psi_unmasked_cells"] for r in scored]
+    corr = {"CNN score": {"psi": spearman([r["score"] for r in scored], psi)}}
+    corr["CNN score"]["psi_unmasked"] = spearman([r["score"] for r in scored], psi_u)
+    for name in BASELINES:
+        vals = [r["baselines"][name] for r in scored]
+        corr[name] = {"psi": spearman(vals, psi), "psi_unmasked": spearman(vals, psi_u)}
+    atomic_write_bytes(out / "score_vs_psi.png", scatter_png(scored))
+    real = []
+    heat_dir = out / "heatmaps"
+    for name, path in real_map_paths():
+        grid = load_real(name, path)
+        rep = score(grid, model=model)
+        heat = heat_dir / (name.replace("/", "__").rsplit(".", 1)[0] + ".png")
+        write_heatmap(heat, grid, rep)
+        real.append(
+            {
+                "map": name,
+                "shape": list(grid.shape),
+                "resolution_m": grid.resolution_m,
+                "score": rep.score,
+                "fragments": rep.fragments,
+                "heatmap": str(heat.relative_to(out)),
+            }
+        )
+    summary = {
+        "model": str(model.path),
+        "command": "python -m benchmarks.quality_eval " + " ".join(sys.argv[1:] if argv is None else argv),
+        "maps": len(rows),
+        "worlds": sorted({r["world"] for r in rows}),
+        "fragments": n_frag,
+        "fragment_accuracy": sum(r["correct"] for r in rows) / max(n_frag, 1),
+        "fragment_accuracy_no_shift": sum(r["correct_no_shift"] for r in rows) / max(n_frag, 1),
+        "per_noise_level": per_level,
+        "spearman": corr,
+        "cnn_beats_every_baseline": all(
+            abs(corr["CNN score"]["psi"]) > abs(d["psi"]) for k, d in corr.items() if k != "CNN score"
+        ),
+        "label_config": asdict(LabelConfig()),
+        "real_maps": real,
+        "held_out": rows,
+    }
+    atomic_write_bytes(out / "report.json", (json.dumps(summary, indent=1) + "\n").encode())
+    atomic_write_bytes(out / "report.md", markdown(summary).encode())
+    if args.json:
+        sys.stdout.write(json.dumps({k: v for k, v in summary.items() if k != "held_out"}) + "\n")
+    else:
+        sys.stdout.write(markdown(summary))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""Checkpoints: round trip, safe loading, and clear errors for bad files (exit code 2 on the CLI)."""
+
+import io
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from quality.model import DEFAULT_MODEL_PATH, ModelError, checkpoint_dict, load_model, save_checkpoint
+from quality.net import QualityNet
+
+
+def test_round_trip(tmp_path):
+    net = QualityNet(generator=torch.Generator().manual_seed(3))
+    path = save_checkpoint(tmp_path / "m.pt", net, config={"seed": 3}, history={"val_loss": [0.5]})
+    m = load_model(path)
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, m.net.state_dict()[k])
+    assert m.meta["config"] == {"seed": 3} and m.resolution_m == 0.05 and not m.net.training
+
+
+def test_default_model_ships_and_records_its_data():
+    m = load_model()
+    assert m.path == DEFAULT_MODEL_PATH
+    assert len(m.meta["dataset"]["manifest_sha256"]) == 64
+    assert "seed" in m.meta["config"] and m.meta["history"]["val_loss"]
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"", b"not a checkpoint at all", b"PK\x03\x04broken zip"],
+    ids=["empty", "text", "truncated-zip"],
+)
+def test_corrupt_files(tmp_path, content):
+    p = tmp_path / "bad.pt"
+    p.write_bytes(content)
+    with pytest.raises(ModelError, match="not a readable model checkpoint"):
+        load_model(p)
+
+
+def _save(tmp_path, ckpt):
+    buf = io.BytesIO()
+    torch.save(ckpt, buf)
+    p = tmp_path / "x.pt"
+    p.write_bytes(buf.getvalue())
+    return p
+
+
+def test_wrong_architecture(tmp_path):
+    ckpt = checkpoint_dict(QualityNet())
+    ckpt["architecture"] = {**ckpt["architecture"], "conv_filters": [16, 32, 64]}
+    with pytest.raises(ModelError, match="another architecture.*conv_filters"):
+        load_model(_save(tmp_path, ckpt))
+
+
+def test_weights_that_do_not_fit(tmp_path):
+    ckpt = checkpoint_dict(QualityNet())
+    ckpt["state_dict"]["fc.weight"] = torch.zeros(10, 32)
+    with pytest.raises(ModelError, match="do not fit"):
+        load_model(_save(tmp_path, ckpt))
+
+
+def test_not_ours_and_unsafe(tmp_path):
+    with pytest.raises(ModelError, match="format"):
+        load_model(_save(tmp_path, {"state_dict": QualityNet().state_dict()}))
+
+    class Evil:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    p = tmp_path / "evil.pt"
+    torch.save({"format": "gridmerge-qualitynet", "x": Evil()}, p)
+    with pytest.raises(ModelError, match="not a readable"):
+        load_model(p)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ModelError, match="does not exist"):
+        load_model(tmp_path / "nope.pt")
+
+
+def test_cli_bad_model_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "benchmarks.cli",
+            "score",
+            str(tmp_path / "whatever.yaml"),
+            "--model",
+            str(bad),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "bad.pt" in proc.stderr and "Traceback" not in proc.stderr

@@ -1,0 +1,85 @@
+"""QualityNet: shapes, dense scoring against fragment batching, tiling, reproducible training."""
+
+import numpy as np
+import pytest
+import torch
+
+from quality.dataset import FragmentSet
+from quality.fragments import extract
+from quality.net import QualityNet, batched_good_prob, dense_good_prob, lattice_shape
+from quality.train import TrainConfig, dihedral, evaluate, train
+
+
+def lattice(shape):
+    rows, cols = lattice_shape(shape)
+    return np.stack(np.meshgrid(np.arange(rows) * 8, np.arange(cols) * 8, indexing="ij"), -1).reshape(-1, 2)
+
+
+def test_architecture_is_the_seeds():
+    net = QualityNet()
+    convs = [m for m in net.features if isinstance(m, torch.nn.Conv2d)]
+    pools = [m for m in net.features if isinstance(m, torch.nn.MaxPool2d)]
+    assert [c.out_channels for c in convs] == [8, 16, 32]
+    assert all(c.kernel_size == (3, 3) and c.stride == (1, 1) and c.padding == (0, 0) for c in convs)
+    assert [p.kernel_size for p in pools] == [2, 2, 3] and all(p.stride == 2 for p in pools)
+    assert net.fc.out_features == 50 and net.dropout.p == 0.4 and net.out.out_features == 2
+
+
+@pytest.mark.parametrize("shape", [(203, 157), (32, 32), (40, 47), (31, 100), (300, 41)])
+def test_dense_matches_batched(shape):
+    net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
+    prob = np.random.default_rng(1).random(shape).astype(np.float32)
+    dense = dense_good_prob(net, prob)
+    pos = lattice(shape)
+    batched = batched_good_prob(net, extract(prob, pos)).reshape(lattice_shape(shape))
+    assert dense.shape == lattice_shape(shape)
+    if dense.size:
+        assert float(np.abs(dense - batched).max()) < 1e-4
+
+
+def test_tiling_does_not_change_the_result():
+    net = QualityNet(generator=torch.Generator().manual_seed(2)).eval()
+    prob = np.random.default_rng(3).random((130, 99)).astype(np.float32)
+    whole = dense_good_prob(net, prob, tile_outputs=1000)
+    for t in (1, 4):
+        assert float(np.abs(dense_good_prob(net, prob, tile_outputs=t) - whole).max()) < 1e-5
+
+
+def test_dihedral_covers_the_eight_symmetries():
+    x = torch.arange(16.0).reshape(1, 1, 4, 4).repeat(8, 1, 1, 1)
+    y = dihedral(x, torch.arange(8))
+    assert len({tuple(v.flatten().tolist()) for v in y}) == 8
+    assert torch.equal(y[0], x[0]) and torch.equal(y[1], torch.rot90(x[1], 1, dims=(1, 2)))
+
+
+def tiny_set(seed, n=300):
+    """Fragments whose class is visible: clean walls (good) against speckle (poor)."""
+    rng = np.random.default_rng(seed)
+    x = np.full((n, 32, 32), 0.0, np.float32)
+    x[:, 16, :] = 1.0
+    y = (np.arange(n) % 2).astype(np.int64)
+    speckle = rng.random((n, 32, 32)) < 0.15
+    x[(y == 0)[:, None, None] & speckle] = 1.0
+    return FragmentSet(x, y, np.zeros(n, np.float32), np.zeros(n, np.float32))
+
+
+def test_training_is_reproducible_and_learns():
+    cfg = TrainConfig(epochs=3, batch=20, seed=5, device="cpu")
+    a = train(tiny_set(0), tiny_set(1), cfg)
+    b = train(tiny_set(0), tiny_set(1), cfg)
+    for (ka, va), (kb, vb) in zip(a.net.state_dict().items(), b.net.state_dict().items(), strict=True):
+        assert ka == kb and torch.equal(va, vb)
+    assert a.history == b.history and 1 <= a.best_epoch <= 3
+    assert a.best_epoch == int(np.argmin(a.history["val_loss"])) + 1
+    assert evaluate(a.net, tiny_set(2))["accuracy"] > 0.9
+    c = train(tiny_set(0), tiny_set(1), TrainConfig(epochs=1, seed=6, device="cpu"))
+    assert not torch.equal(c.net.fc.weight, a.net.fc.weight)
+
+
+def test_bad_training_config():
+    from mapping import ConfigError
+
+    with pytest.raises(ConfigError, match="device"):
+        TrainConfig(device="tpu")
+    with pytest.raises(ConfigError, match="epochs"):
+        TrainConfig(epochs=0)
