@@ -34,7 +34,7 @@ class BenchConfig:
     seed: int = 0
     scenarios: tuple[str, ...] | None = None
     estimate: bool = False
-    record_trials: int = 1
+    record_trials: int = 3
 
     def __post_init__(self) -> None:
         get_preset(self.preset)

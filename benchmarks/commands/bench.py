@@ -20,10 +20,10 @@ def bench(
     ),
     rrd: Annotated[
         Path | None,
-        typer.Option(help="Rerun recording to write [default: OUT/bench.rrd]; see --no-rrd."),
+        typer.Option(help="Rerun recording to write (default OUT/bench.rrd; --no-rrd for none)."),
     ] = None,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no recording.")] = False,
-    record_trials: Annotated[int, typer.Option(help="Record the first N trials (keeps files small).")] = 1,
+    record_trials: Annotated[int, typer.Option(help="Record the first N trials (keeps files small).")] = 3,
     scenario: Annotated[
         list[str] | None, typer.Option("--scenario", help="Only these scenario ids (repeatable).")
     ] = None,
