@@ -53,8 +53,11 @@ from mapping import (
 DEFAULT_MIN_CONFIDENCE = 0.7
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
 INLIER_RADIUS_CELLS = 2.0
+#: The inlier ratio maps linearly onto [0, 1] between these two (chance agreement of unrelated
+#: maps, measured on real maps, reaches about 0.85; correct alignments give 0.95 and more).
+INLIER_FLOOR, INLIER_FULL = 0.75, 0.95
 #: Below this share of both maps' walls in the overlap, confidence is scaled down linearly.
-MIN_OVERLAP_SHARE = 0.25
+MIN_OVERLAP_SHARE = 0.08
 #: A second-best distinct pose scoring this close to the best makes the answer ambiguous.
 AMBIGUITY_MARGIN = 0.15
 #: The coarsest level of the sweep has at most this many cells on its longer side.
@@ -105,10 +108,11 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
     ``overlap_occupied`` (occupied cells of either map inside the other's known
     area), ``conflicts`` (occupied cells lying on the other map's free space,
     away from its walls), and ``occupied_total`` (both maps' occupied cells).
+    Isolated occupied cells (noise specks, not walls) are left out everywhere.
     Both grids must have the same resolution.
     """
     bw = resample_onto(b, a.spec, pose)
-    a_occ, b_occ = a.occupied, bw.occupied
+    a_occ, b_occ = _structure(a.occupied), _structure(bw.occupied)
     d_a, d_b = _distance_to(a_occ), _distance_to(b_occ)
     in_a, in_b = b_occ & a.known, a_occ & bw.known
     inl = int((in_a & (d_a <= INLIER_RADIUS_CELLS)).sum() + (in_b & (d_b <= INLIER_RADIUS_CELLS)).sum())
@@ -120,8 +124,16 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
         "inliers": inl,
         "overlap_occupied": int(in_a.sum() + in_b.sum()),
         "conflicts": conflicts,
-        "occupied_total": int(a_occ.sum() + b.occupied.sum()),
+        "occupied_total": int(a_occ.sum() + _structure(b.occupied).sum()),
     }
+
+
+def _structure(occupied: np.ndarray) -> np.ndarray:
+    """Occupied cells with at least one occupied 8-neighbour: walls, not isolated noise specks."""
+    counts = cv2.filter2D(
+        occupied.astype(np.uint8), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT
+    )
+    return occupied & (counts >= 2)
 
 
 def _score(agreement: dict) -> float:
@@ -132,13 +144,14 @@ def _score(agreement: dict) -> float:
 def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float = 0.0) -> dict:
     """The confidence of ``pose`` (B's frame in A's frame) and its parts.
 
-    ``confidence = inlier_ratio * min(1, overlap_share / MIN_OVERLAP_SHARE)
-    * min(1, (1 - ambiguity) / AMBIGUITY_MARGIN)`` where ``inlier_ratio`` is
+    ``confidence = ramp(inlier_ratio) * min(1, overlap_share / MIN_OVERLAP_SHARE)
+    * min(1, (1 - ambiguity) / AMBIGUITY_MARGIN)``, ``ramp`` rising linearly
+    from 0 at :data:`INLIER_FLOOR` to 1 at :data:`INLIER_FULL`, where ``inlier_ratio`` is
     the share of the overlap's occupied cells near the other map's walls,
     ``overlap_share`` the share of both maps' occupied cells that lie in the
     overlap (two maps that only touch along one wall have a small one), and
-    ``ambiguity`` the score of the best clearly different pose relative to the
-    best (0 when unknown). The grids are brought to the finer resolution.
+    ``ambiguity`` the confidence of the best clearly different candidate pose
+    relative to the chosen one's (0 when unknown). The grids are brought to the finer resolution.
 
     >>> g = OccupancyGrid.from_trinary(np.pad(np.eye(20, dtype=int) * 100, 5), 0.1)
     >>> verify(g, g, Pose2(0.0, 0.0, 0.0))["confidence"]
@@ -149,7 +162,8 @@ def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float 
     n = agr["overlap_occupied"]
     inlier_ratio = agr["inliers"] / n if n else 0.0
     share = n / agr["occupied_total"] if agr["occupied_total"] else 0.0
-    conf = inlier_ratio * min(1.0, share / MIN_OVERLAP_SHARE) * min(1.0, (1.0 - ambiguity) / AMBIGUITY_MARGIN)
+    ramp = min(1.0, max(0.0, (inlier_ratio - INLIER_FLOOR) / (INLIER_FULL - INLIER_FLOOR)))
+    conf = ramp * min(1.0, share / MIN_OVERLAP_SHARE) * min(1.0, (1.0 - ambiguity) / AMBIGUITY_MARGIN)
     return {
         "confidence": round(float(max(conf, 0.0)), 6),
         "inlier_ratio": float(inlier_ratio),
@@ -403,13 +417,14 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid) -> Alignment:
     for pose in candidates:
         for ga, gb in pyramid:
             pose = _refine(ga, gb, pose)
-        refined.append((_score(overlap_agreement(a, b, pose)), pose))
+        refined.append((_score(overlap_agreement(a, b, pose)), pose, verify(a, b, pose)["confidence"]))
     refined.sort(key=lambda sp: -sp[0])
-    best_score, best = refined[0]
+    best_score, best, best_conf = refined[0]
     centre = b.cell_to_world(np.array(b.shape, np.float64) / 2)
     tol_m = max(5 * res, 0.02 * max(b.spec.size_m))
-    others = [s for s, p in refined[1:] if _distinct(best, p, centre, tol_m)]
-    ambiguity = max(0.0, max(others) / best_score) if others and best_score > 0 else 0.0
+    # Ambiguity: how well the best clearly different pose explains the maps, relative to the best.
+    others = [c for _, p, c in refined[1:] if _distinct(best, p, centre, tol_m)]
+    ambiguity = max(others) / best_conf if others and best_conf > 0 else 0.0
     ver = verify(a, b, best, ambiguity=min(ambiguity, 1.0))
     details = {**ver, "levels_m": levels, "candidates": len(candidates), "orb": feats}
     return Alignment(best, ver["confidence"], "sweep-v0", details)

@@ -16,7 +16,7 @@ LFZ = ("cartographer", "gmapping", "karto")
 RIGID = [
     "lfz_robot_navigation/karto",
     "lfz_robot_navigation/gmapping",
-    "turtlebot3_world/turtlebot3_world",
+    "lfz_robot_navigation/cartographer",
     "whill_nus_lab/gmapping",
 ]
 
@@ -52,8 +52,20 @@ def test_rigid_copy_of_a_real_map(name, estimator):
     accurate = abs(wrap_angle(al.pose.yaw - true.yaw)) < 1e-2 and centre_error_cells(b, al.pose, true) < 2.0
     if estimator == "sweep-v0":
         assert accurate and al.confidence > 0.9
-    else:  # the baseline may miss (it does on turtlebot3_world), but then it must not be trusted
+    else:  # the baseline may miss, but then it must not be trusted
         assert accurate or al.confidence < DEFAULT_MIN_CONFIDENCE
+
+
+@pytest.mark.parametrize("estimator", ["sweep-v0", "orb-v0"])
+def test_a_point_symmetric_world_is_found_but_flagged(estimator):
+    """turtlebot3_world looks the same turned by 180 degrees: the pose is right or untrusted."""
+    a = crop_unknown(real("turtlebot3_world/turtlebot3_world"))
+    p = Pose2(-1.2, 2.1, 1.67)
+    al = estimate(a, moved_copy(a, p), estimator)
+    accurate = abs(wrap_angle(al.pose.yaw - p.inverse().yaw)) < 1e-2
+    assert accurate or al.confidence < DEFAULT_MIN_CONFIDENCE
+    if estimator == "sweep-v0":
+        assert accurate and al.details["ambiguity"] > 0.85  # the 180-degree twin scores as well
 
 
 @pytest.mark.slow
@@ -83,7 +95,9 @@ def halves(g: OccupancyGrid, overlap_cells: int) -> tuple[OccupancyGrid, Occupan
     return crop_unknown(g.with_logodds(left)), crop_unknown(g.with_logodds(right))
 
 
-@pytest.mark.parametrize("name", ["lfz_robot_navigation/karto", "whill_nus_lab/cartographer"])
+@pytest.mark.parametrize(
+    "name", ["lfz_robot_navigation/karto", pytest.param("whill_nus_lab/cartographer", marks=pytest.mark.slow)]
+)
 def test_partial_overlap_is_found_and_no_overlap_is_refused(name):
     g = crop_unknown(real(name))
     a, b = halves(g, 60)
