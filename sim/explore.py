@@ -19,6 +19,8 @@ import numpy as np
 from mapping import GridSpec, Pose2, wrap_angle
 
 PLAN_CELL_M = 0.2
+#: The robot starts planning from traversable blocks within this many of its own.
+_START_REACH = 3
 _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
@@ -98,32 +100,39 @@ class FrontierExplorer(ReactiveMixin):
         self.done = False  # no frontier left
 
     # -- planning ---------------------------------------------------------------------
-    def _coarse(self, logodds: np.ndarray, spec: GridSpec):
-        f = max(1, round(PLAN_CELL_M / spec.resolution_m))
+    def _coarse(self, logodds: np.ndarray, f: int, resolution_m: float):
+        """Traversable and unknown planning cells of ``logodds`` (blocks of ``f`` x ``f`` fine cells)."""
         h, w = logodds.shape
         hc, wc = h // f, w // f
-        blk = logodds[: hc * f, : wc * f].reshape(hc, f, wc, f)
-        occ = (blk > 0.6).any(axis=(1, 3))
-        free = (blk < -0.8).mean(axis=(1, 3)) >= 0.5
+        fine = logodds[: hc * f, : wc * f]
+        occ = _block_counts(fine > 0.6, f) > 0
+        free = 2 * _block_counts(fine < -0.8, f) >= f * f  # at least half the fine cells are free
         unknown = ~occ & ~free
-        inflate = max(1, math.ceil((self.radius + 0.05) / (f * spec.resolution_m)))
+        inflate = max(1, math.ceil((self.radius + 0.05) / (f * resolution_m)))
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * inflate + 1, 2 * inflate + 1))
         blocked = cv2.dilate(occ.astype(np.uint8), k).astype(bool)
-        return f, free & ~blocked, unknown, free
+        return free & ~blocked, unknown
 
     def plan(self, est: Pose2, logodds: np.ndarray, spec: GridSpec) -> list[tuple[float, float]]:
-        f, trav, unknown, free = self._coarse(logodds, spec)
-        hc, wc = trav.shape
+        f = max(1, round(PLAN_CELL_M / spec.resolution_m))
+        hc, wc = logodds.shape[0] // f, logodds.shape[1] // f
         r0, c0 = (int(v) for v in np.floor(spec.world_to_cell(np.array([est.x, est.y])) / f))
         if not (0 <= r0 < hc and 0 <= c0 < wc):
             return []
+        # Plan on the blocks around what the map knows (and around the robot): beyond them every
+        # block is unknown and untraversable, so the plan is the one on the whole map, only cheaper.
+        (ra, rb), (ca, cb) = _planning_window(logodds, f, (r0, c0), reach=_START_REACH + 1)
+        trav, unknown = self._coarse(logodds[ra * f : rb * f, ca * f : cb * f], f, spec.resolution_m)
+        r0, c0 = r0 - ra, c0 - ca
         start = np.zeros_like(trav)
         # Start from the robot's cell, or the nearest traversable cells when it hugs a wall.
-        near = trav[max(r0 - 3, 0) : r0 + 4, max(c0 - 3, 0) : c0 + 4]
+        rs = slice(max(r0 - _START_REACH, 0), r0 + _START_REACH + 1)
+        cs = slice(max(c0 - _START_REACH, 0), c0 + _START_REACH + 1)
+        near = trav[rs, cs]
         if trav[r0, c0]:
             start[r0, c0] = True
         elif near.any():
-            start[max(r0 - 3, 0) : r0 + 4, max(c0 - 3, 0) : c0 + 4] = near
+            start[rs, cs] = near
         else:
             return []
         dist = _wavefront(start, trav)
@@ -141,8 +150,8 @@ class FrontierExplorer(ReactiveMixin):
         cost = d - 2.0 * np.minimum(size, 10) + self.rng.uniform(0, 3.0, len(d))
         cost[d < 2] += 1e3  # the one under the robot tells nothing new
         gr, gc = rc[int(np.argmin(cost))]
-        cells = _backtrack(dist, int(gr), int(gc))
-        pts = spec.cell_to_world((np.array(cells, np.float64) + 0.5) * f)
+        cells = np.array(_backtrack(dist, int(gr), int(gc)), np.float64) + (ra, ca)
+        pts = spec.cell_to_world((cells + 0.5) * f)
         return [(float(x), float(y)) for x, y in pts[::2]] + [(float(pts[-1][0]), float(pts[-1][1]))]
 
     # -- acting -----------------------------------------------------------------------
@@ -199,19 +208,54 @@ class FrontierExplorer(ReactiveMixin):
         return v, w
 
 
+def _planning_window(
+    logodds: np.ndarray, f: int, cell: tuple[int, int], *, reach: int
+) -> tuple[tuple[int, int], tuple[int, int]]:
+    """Block rows and columns ``[a, b)`` holding every known fine cell and ``cell`` +- ``reach`` blocks.
+
+    One block of unknown is left around the known ones, so that a frontier on the
+    window's edge still sees the unknown beyond it.
+    """
+    hc, wc = logodds.shape[0] // f, logodds.shape[1] // f
+    x, y, w, h = cv2.boundingRect(cv2.compare(logodds, 0.0, cv2.CMP_NE))
+    r, c = cell
+    lo = [r - reach, c - reach]
+    hi = [r + reach, c + reach]
+    if w > 0 and h > 0:
+        lo = [min(lo[0], y // f - 1), min(lo[1], x // f - 1)]
+        hi = [max(hi[0], (y + h - 1) // f + 1), max(hi[1], (x + w - 1) // f + 1)]
+    return (max(lo[0], 0), min(hi[0] + 1, hc)), (max(lo[1], 0), min(hi[1] + 1, wc))
+
+
+def _block_counts(mask: np.ndarray, f: int) -> np.ndarray:
+    """How many cells of each ``f`` x ``f`` block of a bool ``mask`` are set (its shape a multiple of ``f``).
+
+    Strided sums, ``f`` + ``f`` whole-array additions: far faster than a reduction over a 4-D view.
+
+    >>> _block_counts(np.eye(4, dtype=bool), 2).tolist()
+    [[2, 0], [0, 2]]
+    """
+    m = mask.view(np.uint8)
+    cols = m[:, 0::f].astype(np.uint16)
+    for i in range(1, f):
+        cols += m[:, i::f]
+    out = cols[0::f].copy()
+    for i in range(1, f):
+        out += cols[i::f]
+    return out
+
+
 def _wavefront(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
     """Breadth-first (8-neighbour) step counts from ``start`` over ``passable``; -1 where unreachable."""
     dist = np.full(start.shape, -1, np.int32)
-    cur = start & passable
-    pas = passable.astype(np.uint8)
+    cur = (start & passable).astype(np.uint8)
+    todo = passable.astype(np.uint8)  # passable and not reached yet
     k = np.ones((3, 3), np.uint8)
-    seen = cur.copy()
     d = 0
-    while cur.any():
-        dist[cur] = d
-        grown = cv2.dilate(cur.astype(np.uint8), k).astype(bool)
-        cur = grown & pas.astype(bool) & ~seen
-        seen |= cur
+    while cv2.countNonZero(cur):
+        dist[cur.view(bool)] = d
+        cv2.subtract(todo, cur, dst=todo)
+        cur = cv2.bitwise_and(cv2.dilate(cur, k), todo)
         d += 1
     return dist
 
