@@ -133,6 +133,19 @@ class Recorder:
         self.rec.log(entity, grid_transform(grid, pose), static=static)
         self.rec.log(entity, rr.Image(grid_to_pixels(grid), color_model="L", opacity=opacity), static=static)
 
+    def log_rgb(
+        self,
+        entity: str,
+        rgb: np.ndarray,
+        grid: OccupancyGrid,
+        *,
+        pose: Pose2 | None = None,
+        static: bool = False,
+    ) -> None:
+        """An RGB image of ``grid``'s cells (top row first, e.g. a quality heatmap), placed like the grid."""
+        self.rec.log(entity, grid_transform(grid, pose), static=static)
+        self.rec.log(entity, rr.Image(rgb, color_model="RGB"), static=static)
+
     def log_path(
         self, entity: str, xy: np.ndarray, *, color=None, radius_m: float = 0.03, static: bool = False
     ) -> None:
@@ -283,8 +296,7 @@ def record_bench(path: str | Path, trials: Sequence[dict]) -> Path:
             rec.log_grid("bench/truth", t["truth"])
             for i, (g, rgb) in enumerate(zip(t["inputs"], t["heatmaps"], strict=True)):
                 rec.log_grid(f"bench/robot_{i}/map", g)
-                rec.rec.log(f"bench/robot_{i}/quality", grid_transform(g))
-                rec.rec.log(f"bench/robot_{i}/quality", rr.Image(rgb, color_model="RGB"))
+                rec.log_rgb(f"bench/robot_{i}/quality", rgb, g)
             for m, g in t["merged"].items():
                 rec.log_grid(f"bench/merged/{m}", g)
                 rec.log_scalar(f"bench/psi/{m}", t["psi"][m])

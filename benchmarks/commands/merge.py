@@ -174,15 +174,21 @@ def _psi_vs_truth(truth_grid, truth_pose: Pose2, result) -> dict:
 
 
 def _record(path: Path, names: list[str], grids, result) -> None:
-    """Inputs in the output frame (each at its pose), and the merged map.
+    """Inputs in the output frame (each at its pose), their quality heatmaps, and the merged map.
 
-    Entity paths: ``merge/inputs/<k>`` (input k, placed by its pose) and
+    Entity paths: ``merge/inputs/<k>`` (input k, placed by its pose),
+    ``merge/heatmaps/<k>`` (its CNN region quality, green good, red poor) and
     ``merge/merged``.
     """
+    import quality
     from benchmarks.recording import Recorder
+    from quality.score import heatmap_rgb
 
     with Recorder(path, "gridmerge-merge") as rec:
         for k, (name, g, pose) in enumerate(zip(names, grids, result.poses, strict=True)):
             rec.log_grid(f"merge/inputs/{k}", g, pose=pose, static=True, opacity=0.5)
             rec.log_text(f"merge/inputs/{k}/name", f"`{name}`")
+            rec.log_rgb(
+                f"merge/heatmaps/{k}", heatmap_rgb(g, quality.score(g).region), g, pose=pose, static=True
+            )
         rec.log_grid("merge/merged", result.grid, static=True)

@@ -222,3 +222,34 @@ def test_weighted_and_reject_beat_naive_and_max_on_very_different_pairs(tmp_path
     for m in ("weighted", "reject"):
         assert mean[m] < mean["naive"] and mean[m] < mean["max"], mean
     assert mean["weighted"] <= 0.9 * mean["naive"], mean
+
+
+def test_recording_holds_inputs_heatmaps_and_merge(sim_pair, tmp_path):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "m.rrd"
+    r = run(
+        "merge",
+        sim_pair / "robot_0.world.yaml",
+        sim_pair / "robot_1.world.yaml",
+        "--method",
+        "max",
+        "--out",
+        tmp_path / "m.yaml",
+        "--rrd",
+        rrd,
+    )
+    assert r.returncode == 0, r.stderr
+    paths = {str(c.entity_path) for c in RrdReader(rrd).stream()}
+    for entity in (
+        "/merge/inputs/0",
+        "/merge/inputs/1",
+        "/merge/heatmaps/0",
+        "/merge/heatmaps/1",
+        "/merge/merged",
+    ):
+        assert entity in paths, sorted(paths)
+    verify = subprocess.run(
+        [str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(rrd)], capture_output=True
+    )
+    assert verify.returncode == 0
