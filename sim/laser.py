@@ -2,10 +2,14 @@
 
 The reference casts each beam with ``Space.segment_query_first``, skipping the
 robot's own shape through its ``ShapeFilter`` group. The fast cast samples all
-beams at once on a raster of the world with ``cv2.remap`` (nearest cell, half a
+beams at once on a raster of the world with ``cv2.remap`` (nearest cell, by default one
 cell apart along each beam) and takes the first occupied sample, so its cost is
-beams x samples and does not depend on the world's size. ``tests/sim`` checks
-it against the reference: median error <= 1 cell, >= 97 % of beams within 2.
+beams x samples and does not depend on the world's size. Samples inside the
+sensor's clear disc (from a distance transform of the raster, made once) are
+skipped, which changes no range. Moving circles (the other robots) are cast
+exactly, ray against circle, instead of being drawn into a copy of the raster.
+``tests/sim`` checks it against the reference: median error <= 1 cell, >= 97 %
+of beams within 2.
 """
 
 from __future__ import annotations
@@ -84,8 +88,9 @@ class RasterCaster:
     Sample offsets along every direction of a fine angular table (``angle_steps``
     directions around the circle) are computed once; a scan gathers the rows of
     its beams' directions, shifts them to the sensor and samples the raster with
-    one ``cv2.remap``. Directions are rounded to the table (2 pi / 8192 by
-    default, 1 mm at 8 m).
+    one ``cv2.remap`` per band of ranges, from the edge of the sensor's clear
+    disc on. Directions are rounded to the table (2 pi / 8192 by default, 1 mm
+    at 8 m).
 
     Parameters
     ----------
@@ -116,8 +121,13 @@ class RasterCaster:
         self.radii = laser.range_min_m + self.step_m * (np.arange(n) + 1)
         # The hit lies between the previous sample and this one: report the middle.
         self._ranges = np.where(self.radii < laser.range_max_m, self.radii - 0.5 * self.step_m, np.inf)
-        edges = [0] + [int(np.searchsorted(self.radii, d)) for d in (1.5, 3.5)] + [n]
-        self._bands = [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+        self._band_edges = [0] + [int(np.searchsorted(self.radii, d)) for d in (1.5, 3.5)] + [n]
+        # Distance (cells) from each cell's centre to the nearest occupied cell's centre. A sample
+        # at radius r lands in a cell whose centre lies within r + sqrt(2) cells of the sensor
+        # cell's centre, so the samples with r < clearance - sqrt(2) are free and need no look.
+        free = (self.raster == 0).astype(np.uint8)
+        self._clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        self._radii_cells = self.radii / spec.resolution_m
         self._n_dir = int(angle_steps)
         phi = np.arange(self._n_dir) * (2 * math.pi / self._n_dir)
         rr = self.radii / spec.resolution_m
@@ -126,28 +136,34 @@ class RasterCaster:
             [np.cos(phi)[:, None] * rr[None, :], np.sin(phi)[:, None] * rr[None, :]], axis=-1
         ).astype(np.float32)
 
-    def cast(self, pose: Pose2, angles_rad: np.ndarray, raster: np.ndarray | None = None) -> np.ndarray:
+    def cast(self, pose: Pose2, angles_rad: np.ndarray, discs: np.ndarray | None = None) -> np.ndarray:
         """Ranges ``(B,)`` for beams at ``angles_rad`` (robot frame) from ``pose`` (``inf`` = no return).
 
-        ``raster`` overrides the static one (for instance with other robots drawn in).
+        ``discs`` ``(K, 3)``: moving circles ``(x, y, radius)`` (world, metres), such as
+        the other robots, that the beams also hit; they are cast exactly (see
+        :func:`cast_discs`), so the static raster never needs a copy with them drawn in.
         """
         spec = self.spec
         theta = np.asarray(angles_rad, np.float64) + pose.yaw
         idx = np.rint(theta * (self._n_dir / (2 * math.pi))).astype(np.int64) % self._n_dir
         inv = 1.0 / spec.resolution_m
         # cv2 samples pixel centres at integer coordinates; cell (r, c) is centred at (c, r) there.
-        shift = np.complex64(
-            complex((pose.x - spec.origin.x) * inv - 0.5, (pose.y - spec.origin.y) * inv - 0.5)
-        )
-        src = self.raster if raster is None else raster
+        sx, sy = (pose.x - spec.origin.x) * inv - 0.5, (pose.y - spec.origin.y) * inv - 0.5
+        shift = np.complex64(complex(sx, sy))
         out = np.full(len(idx), np.inf)
         active = np.arange(len(idx))
+        first_sample = self._first_sample(sx, sy)
         # Near samples first; only beams still without a hit go on to the next band of ranges.
-        for a, b in self._bands:
+        for a, b in zip(self._band_edges[:-1], self._band_edges[1:], strict=True):
+            a = max(a, first_sample)
+            if a >= b:
+                continue
             xy = self._offsets[idx[active], a:b]
             xy_c = xy.view(np.complex64)  # adding (x, y) pairs: broadcasting over an axis of 2 is slow
             xy_c += shift
-            hits = cv2.remap(src, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            hits = cv2.remap(
+                self.raster, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+            )
             hits = hits.view(bool)  # the raster holds 0/1; bool's argmax stops at the first hit
             first = hits.argmax(axis=1)
             has = hits[np.arange(len(active)), first]
@@ -155,4 +171,45 @@ class RasterCaster:
             active = active[~has]
             if active.size == 0:
                 break
+        if discs is not None and len(discs):
+            np.minimum(out, cast_discs(pose, theta, discs, self.laser), out=out)
         return out
+
+    def _first_sample(self, col: float, row: float) -> int:
+        """The first sample that may hit: the ones before it lie in the sensor's clear disc.
+
+        ``col``, ``row``: the sensor in cv2's pixel coordinates (cell centres at integers).
+        """
+        r, c = math.floor(row + 0.5), math.floor(col + 0.5)
+        h, w = self._clearance.shape
+        if not (0 <= r < h and 0 <= c < w):
+            return 0
+        clear = float(self._clearance[r, c]) - math.sqrt(2) - 0.05  # 0.05: float32 rounding of the offsets
+        return int(np.searchsorted(self._radii_cells, clear))
+
+
+def cast_discs(pose: Pose2, theta_rad: np.ndarray, discs: np.ndarray, laser: LaserConfig) -> np.ndarray:
+    """Ranges ``(B,)`` to the nearest of ``discs`` ``(K, 3)`` (x, y, radius) along world angles ``theta_rad``.
+
+    Exact ray-circle intersections, vectorised over beams and discs; a beam
+    that starts inside a disc returns ``range_min_m``, one that meets none ``inf``.
+
+    >>> cast_discs(Pose2(0.0, 0.0, 0.0), np.array([0.0, np.pi / 2]), np.array([[2.0, 0.0, 0.5]]),
+    ...            LaserConfig(range_min_m=0.1, range_max_m=8.0)).tolist()
+    [1.5, inf]
+    """
+    d = np.asarray(discs, np.float64).reshape(-1, 3)
+    wx, wy, rad = d[:, 0] - pose.x, d[:, 1] - pose.y, d[:, 2]
+    out = np.full(len(theta_rad), np.inf)
+    # along: where each beam passes closest to each disc's centre; half2: the squared half chord.
+    along = np.outer(np.cos(theta_rad), wx)
+    along += np.outer(np.sin(theta_rad), wy)
+    half2 = along * along
+    half2 += rad * rad - (wx * wx + wy * wy)
+    beam, disc = np.nonzero(half2 >= 0)  # the few (beam, disc) pairs whose line meets the circle
+    if beam.size:
+        a, h = along[beam, disc], np.sqrt(half2[beam, disc])
+        enter = np.maximum(a - h, laser.range_min_m)
+        ok = (a + h >= laser.range_min_m) & (enter < laser.range_max_m)
+        np.minimum.at(out, beam[ok], enter[ok])
+    return out

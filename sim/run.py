@@ -319,17 +319,13 @@ def run_simulation(
         t = step * PHYSICS_DT_S
         if t >= next_scan - 1e-9:
             next_scan += scan_period
+            discs = np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in true_poses])
             for k, r in enumerate(robots):
                 pose = true_poses[k]
                 est = odoms[k].peek(pose)
-                raster = None
-                if len(robots) > 1:
-                    raster = caster.raster.copy()
-                    for j, other in enumerate(true_poses):
-                        if j != k:
-                            _draw_disc(raster, cast_spec, other, ROBOT_RADIUS_M)
+                others = np.delete(discs, k, axis=0)  # the laser sees the other robots
                 real = scan_noise[k].jitter(angles)
-                ranges = scan_noise[k].corrupt(caster.cast(pose, real, raster), pose, real)
+                ranges = scan_noise[k].corrupt(caster.cast(pose, real, others), pose, real)
                 valid = ~np.isnan(ranges)
                 integrate_scan_into(
                     maps[k],
@@ -400,15 +396,6 @@ def run_simulation(
     if observer is not None:
         observer.finish(result)
     return result
-
-
-def _draw_disc(raster: np.ndarray, spec: GridSpec, pose: Pose2, radius_m: float) -> None:
-    inv = 1.0 / spec.resolution_m
-    centre = (
-        int(round((pose.x - spec.origin.x) * inv * 16 - 8)),
-        int(round((pose.y - spec.origin.y) * inv * 16 - 8)),
-    )
-    cv2.circle(raster, centre, int(round(radius_m * inv * 16)), 1, -1, cv2.LINE_8, shift=4)
 
 
 def _coverage(maps, specs, starts, truth, truth_free, n_truth_free) -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pymunk
 import pytest
 
 from benchmarks.perf.raycast import range_errors_cells
@@ -41,6 +42,63 @@ def test_fast_cast_matches_reference(wid):
     )
     assert np.median(errs) <= 1.0
     assert (errs <= 2).mean() >= 0.97
+
+
+def _caster(world, laser):
+    spec = world.grid_spec(CAST_RESOLUTION_M)
+    return RasterCaster(world.rasterize(spec, grow_cells=0.0), spec, laser)
+
+
+@pytest.mark.parametrize("wid", ["office-v0", "cave-v0"])
+def test_clear_disc_skip_changes_no_range(wid):
+    # Skipping the samples inside the sensor's clear disc is exact: the same ranges as marching them all.
+    world = make_world(wid, 3)
+    laser = LaserConfig(beams=360, range_max_m=8.0)
+    fast, full = _caster(world, laser), _caster(world, laser)
+    full._clearance[:] = 0.0
+    x0, y0, x1, y1 = world.bounds
+    rng = np.random.default_rng(0)
+    poses = [Pose2(*rng.uniform((x0, y0, -math.pi), (x1, y1, math.pi))) for _ in range(60)]
+    assert max(fast._first_sample(*_pixel(fast, p)) for p in poses) > 10  # the skip does skip
+    angles = laser.angles() + rng.normal(0.0, 0.01, laser.beams)
+    for p in poses:
+        assert np.array_equal(fast.cast(p, angles), full.cast(p, angles)), p
+
+
+def _pixel(caster, pose):
+    spec = caster.spec
+    return (
+        (pose.x - spec.origin.x) / spec.resolution_m - 0.5,
+        (pose.y - spec.origin.y) / spec.resolution_m - 0.5,
+    )
+
+
+def test_fast_cast_sees_other_robots():
+    # Discs (other robots) against pymunk circles in the reference space.
+    world = make_world("office-v0", 1)
+    laser = LaserConfig(beams=360, range_max_m=8.0)
+    caster, space = _caster(world, laser), build_space(world)
+    poses = sample_starts(world, 8, np.random.default_rng(4), robot_radius_m=0.15, min_separation_m=0.4)
+    for k, p in enumerate(poses):
+        body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        body.position = (p.x, p.y)
+        shape = pymunk.Circle(body, 0.15)
+        shape.filter = pymunk.ShapeFilter(group=k + 1)
+        space.add(body, shape)
+    discs = np.array([(p.x, p.y, 0.15) for p in poses])
+    angles = laser.angles()
+    errs, on_robots = [], 0
+    for k, p in enumerate(poses):
+        others = np.delete(discs, k, axis=0)
+        fast = caster.cast(p, angles, others)
+        ref = cast_reference(space, p, angles, laser, pymunk.ShapeFilter(group=k + 1))
+        errs.append(range_errors_cells(fast, ref, 0.05))
+        robot_beams = fast < caster.cast(p, angles) - 1e-9
+        on_robots += robot_beams.sum()
+        assert np.allclose(fast[robot_beams], ref[robot_beams], rtol=0, atol=1e-6)  # exact on robots
+    errs = np.concatenate(errs)
+    assert on_robots > 20
+    assert np.median(errs) <= 1.0 and (errs <= 2).mean() >= 0.97
 
 
 def test_laser_angles_and_validation():
