@@ -51,7 +51,7 @@ from mapping import (
 from mapping.io import UNKNOWN_PIXEL, grid_to_pixels
 from quality.dataset import DATASET_FORMAT, DATASET_VERSION, SPLITS, write_shard
 from quality.fragments import qualifying_windows, random_positions, to_model_resolution
-from quality.labels import LabelConfig, label_fragments
+from quality.labels import MAX_SHIFT_CELLS, LabelConfig, label_fragments
 
 #: Seeds (world and simulation) from here on are reserved for evaluation.
 EVAL_SEED_MIN = 1_000_000
@@ -83,6 +83,7 @@ class FragmentsConfig:
     balance: bool = False
     source: str = "sim"
     workers: int = 1
+    max_shift_cells: int = MAX_SHIFT_CELLS
 
     def __post_init__(self) -> None:
         if self.maps < 3:
@@ -93,6 +94,10 @@ class FragmentsConfig:
             )
         if self.per_map < 1 or self.robots < 1 or self.workers < 1 or not self.duration_s > 0:
             raise ConfigError("per_map, robots and workers must be >= 1 and duration_s > 0")
+        if not 0 <= self.max_shift_cells <= 8:
+            raise ConfigError(
+                f"max_shift_cells must be in 0..8, got max_shift_cells={self.max_shift_cells!r}"
+            )
         if self.source not in SOURCES:
             raise ConfigError(f"source must be one of {SOURCES}, got source={self.source!r}")
 
@@ -321,17 +326,18 @@ def generate(config: FragmentsConfig, out_dir: str | Path, *, progress=None) -> 
 
     out_dir = check_writable_dir(out_dir)
     jobs = plan_jobs(config, world_ids())
+    label_config = LabelConfig(max_shift_cells=config.max_shift_cells)
     if config.workers > 1:
         with ProcessPoolExecutor(max_workers=config.workers) as pool:
             results = []
-            for res in pool.map(label_job, jobs):
+            for res in pool.map(label_job, jobs, [label_config] * len(jobs)):
                 results.append(res)
                 if progress:
                     progress(1)
     else:
         results = []
         for job in jobs:
-            results.append(label_job(job))
+            results.append(label_job(job, label_config))
             if progress:
                 progress(1)
     records, splits, balance = [], {}, {}
@@ -372,7 +378,7 @@ def generate(config: FragmentsConfig, out_dir: str | Path, *, progress=None) -> 
         "version": DATASET_VERSION,
         "seed": config.seed,
         "config": asdict(config),
-        "label_config": asdict(LabelConfig()),
+        "label_config": asdict(label_config),
         "eval_seed_min": EVAL_SEED_MIN,
         "splits": splits,
         "label_balance": balance,

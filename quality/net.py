@@ -126,7 +126,11 @@ class QualityNet(nn.Module):
         with the fragments. The FC layers act as 1 x 1 convolutions (dropout is
         the identity in eval mode, where this is used).
         """
-        f = self.features(x)  # (N, 32, h, w)
+        f = x
+        blocks = zip(self.features[0::3], self.features[2::3], strict=True)
+        for conv, pool in blocks:
+            # max-pool before ReLU: the same values (ReLU is monotone), on a 4x smaller tensor.
+            f = torch.relu_(pool(conv(f)))  # (N, C, h, w)
         hidden = torch.relu(nn.functional.conv2d(f, self.fc.weight[:, :, None, None], self.fc.bias))
         return nn.functional.conv2d(hidden, self.out.weight[:, :, None, None], self.out.bias)  # (N, 2, h, w)
 

@@ -27,6 +27,9 @@ def fragments(
     source: Annotated[
         str, typer.Option("--source", help="'sim' (simulate) or 'synthetic' (corrupt true maps; fast).")
     ] = "sim",
+    max_shift: Annotated[
+        int, typer.Option("--max-shift", min=0, max=8, help="Label shift search (cells; 0: off).")
+    ] = 2,
     json_out: JsonOpt = False,
 ) -> None:
     """Simulate maps across worlds and noise levels, auto-label their fragments, write shards.
@@ -47,6 +50,7 @@ def fragments(
         balance=balance,
         source=source,
         workers=workers,
+        max_shift_cells=max_shift,
     )
     unknown = sorted(set(config.worlds) - set(world_ids()))
     if unknown:
