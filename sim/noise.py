@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from functools import cached_property
 
 import numpy as np
 
@@ -110,7 +111,7 @@ class NoiseProfile:
     def as_dict(self) -> dict:
         return asdict(self)
 
-    @property
+    @cached_property  # asked at every scan and odometry step; the profile is frozen
     def is_zero(self) -> bool:
         return all(getattr(self, f.name) == 0 for f in fields(self) if f.name != "level")
 
@@ -146,8 +147,9 @@ class SurfaceField:
 
     def at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         h, w = self.values.shape
-        c = np.clip(((x - self.x0) / self.PATCH_M).astype(np.int64), 0, w - 1)
-        r = np.clip(((y - self.y0) / self.PATCH_M).astype(np.int64), 0, h - 1)
+        # np.minimum/np.maximum: the same as np.clip, without its slow Python wrapper (a hot path).
+        c = np.minimum(np.maximum(((x - self.x0) / self.PATCH_M).astype(np.int64), 0), w - 1)
+        r = np.minimum(np.maximum(((y - self.y0) / self.PATCH_M).astype(np.int64), 0), h - 1)
         return self.values[r, c]
 
 
