@@ -15,6 +15,7 @@ of beams within 2.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -143,24 +144,46 @@ class RasterCaster:
         the other robots, that the beams also hit; they are cast exactly (see
         :func:`cast_discs`), so the static raster never needs a copy with them drawn in.
         """
+        angles = np.asarray(angles_rad, np.float64)[None]
+        return self.cast_many([pose], angles, None if discs is None else np.asarray(discs)[None])[0]
+
+    def cast_many(
+        self, poses: Sequence[Pose2], angles_rad: np.ndarray, discs: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Ranges ``(S, B)`` of ``S`` scans at once, scan ``s`` from ``poses[s]`` along ``angles_rad[s]``.
+
+        The same ranges as :meth:`cast` scan by scan, for less: every step runs
+        once on all the beams (the simulator casts all robots' scans together).
+        ``angles_rad`` ``(S, B)`` is in each robot's frame; ``discs`` ``(S, K, 3)``
+        are the circles each scan sees.
+        """
         spec = self.spec
-        theta = np.asarray(angles_rad, np.float64) + pose.yaw
-        idx = np.rint(theta * (self._n_dir / (2 * math.pi))).astype(np.int64) % self._n_dir
+        n_scans = len(poses)
+        yaw = np.array([[p.yaw] for p in poses], np.float64)
+        theta = np.asarray(angles_rad, np.float64).reshape(n_scans, -1) + yaw
+        n_beams = theta.shape[1]
+        idx = (np.rint(theta * (self._n_dir / (2 * math.pi))).astype(np.int64) % self._n_dir).ravel()
+        # Each sensor in cv2's pixel coordinates (cell (r, c) is centred at (c, r) there), as one
+        # complex number: adding (x, y) pairs this way is far faster than broadcasting over an axis of 2.
         inv = 1.0 / spec.resolution_m
-        # cv2 samples pixel centres at integer coordinates; cell (r, c) is centred at (c, r) there.
-        sx, sy = (pose.x - spec.origin.x) * inv - 0.5, (pose.y - spec.origin.y) * inv - 0.5
-        shift = np.complex64(complex(sx, sy))
-        out = np.full(len(idx), np.inf)
-        active = np.arange(len(idx))
-        first_sample = self._first_sample(sx, sy)
+        cols = [(p.x - spec.origin.x) * inv - 0.5 for p in poses]
+        rows = [(p.y - spec.origin.y) * inv - 0.5 for p in poses]
+        first_sample = min(self._first_sample(c, r) for c, r in zip(cols, rows, strict=True))
+        if n_scans == 1:
+            shift = np.complex64(complex(cols[0], rows[0]))
+        else:
+            shift = np.repeat(np.array(cols, np.float32) + 1j * np.array(rows, np.float32), n_beams)
+            shift = shift.astype(np.complex64)[:, None]
+        out = np.full(idx.size, np.inf)
+        active = np.arange(idx.size)
         # Near samples first; only beams still without a hit go on to the next band of ranges.
         for a, b in zip(self._band_edges[:-1], self._band_edges[1:], strict=True):
             a = max(a, first_sample)
             if a >= b:
                 continue
             xy = self._offsets[idx[active], a:b]
-            xy_c = xy.view(np.complex64)  # adding (x, y) pairs: broadcasting over an axis of 2 is slow
-            xy_c += shift
+            xy_c = xy.view(np.complex64)[..., 0]  # (beams, samples)
+            xy_c += shift[active] if n_scans > 1 else shift
             hits = cv2.remap(
                 self.raster, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
             )
@@ -171,8 +194,10 @@ class RasterCaster:
             active = active[~has]
             if active.size == 0:
                 break
-        if discs is not None and len(discs):
-            np.minimum(out, cast_discs(pose, theta, discs, self.laser), out=out)
+        out = out.reshape(n_scans, n_beams)
+        if discs is not None and np.size(discs):
+            origins = np.array([(p.x, p.y) for p in poses], np.float64)
+            np.minimum(out, cast_discs(origins, theta, discs, self.laser), out=out)
         return out
 
     def _first_sample(self, col: float, row: float) -> int:
@@ -188,28 +213,33 @@ class RasterCaster:
         return int(np.searchsorted(self._radii_cells, clear))
 
 
-def cast_discs(pose: Pose2, theta_rad: np.ndarray, discs: np.ndarray, laser: LaserConfig) -> np.ndarray:
-    """Ranges ``(B,)`` to the nearest of ``discs`` ``(K, 3)`` (x, y, radius) along world angles ``theta_rad``.
+def cast_discs(
+    origins_xy: np.ndarray, theta_rad: np.ndarray, discs: np.ndarray, laser: LaserConfig
+) -> np.ndarray:
+    """Ranges ``(S, B)`` to the nearest circle of ``discs`` ``(S, K, 3)`` (x, y, radius) seen by each scan.
 
-    Exact ray-circle intersections, vectorised over beams and discs; a beam
-    that starts inside a disc returns ``range_min_m``, one that meets none ``inf``.
+    Scan ``s`` starts at ``origins_xy[s]`` and runs along world angles
+    ``theta_rad[s]``. Exact ray-circle intersections, vectorised over scans,
+    beams and circles; a beam that starts inside a circle returns
+    ``range_min_m``, one that meets none ``inf``.
 
-    >>> cast_discs(Pose2(0.0, 0.0, 0.0), np.array([0.0, np.pi / 2]), np.array([[2.0, 0.0, 0.5]]),
+    >>> cast_discs(np.zeros((1, 2)), np.array([[0.0, np.pi / 2]]), np.array([[[2.0, 0.0, 0.5]]]),
     ...            LaserConfig(range_min_m=0.1, range_max_m=8.0)).tolist()
-    [1.5, inf]
+    [[1.5, inf]]
     """
-    d = np.asarray(discs, np.float64).reshape(-1, 3)
-    wx, wy, rad = d[:, 0] - pose.x, d[:, 1] - pose.y, d[:, 2]
-    out = np.full(len(theta_rad), np.inf)
-    # along: where each beam passes closest to each disc's centre; half2: the squared half chord.
-    along = np.outer(np.cos(theta_rad), wx)
-    along += np.outer(np.sin(theta_rad), wy)
+    o = np.asarray(origins_xy, np.float64)
+    d = np.asarray(discs, np.float64).reshape(len(o), -1, 3)
+    wx, wy, rad = d[..., 0] - o[:, :1], d[..., 1] - o[:, 1:], d[..., 2]  # (S, K)
+    out = np.full(theta_rad.shape, np.inf)
+    # along: where each beam passes closest to each circle's centre; half2: the squared half chord.
+    along = np.cos(theta_rad)[:, :, None] * wx[:, None, :]  # (S, B, K)
+    along += np.sin(theta_rad)[:, :, None] * wy[:, None, :]
     half2 = along * along
-    half2 += rad * rad - (wx * wx + wy * wy)
-    beam, disc = np.nonzero(half2 >= 0)  # the few (beam, disc) pairs whose line meets the circle
-    if beam.size:
-        a, h = along[beam, disc], np.sqrt(half2[beam, disc])
+    half2 += (rad * rad - (wx * wx + wy * wy))[:, None, :]
+    scan, beam, disc = np.nonzero(half2 >= 0)  # the few beams whose line meets a circle
+    if scan.size:
+        a, h = along[scan, beam, disc], np.sqrt(half2[scan, beam, disc])
         enter = np.maximum(a - h, laser.range_min_m)
         ok = (a + h >= laser.range_min_m) & (enter < laser.range_max_m)
-        np.minimum.at(out, beam[ok], enter[ok])
+        np.minimum.at(out, (scan[ok], beam[ok]), enter[ok])
     return out

@@ -310,6 +310,8 @@ def run_simulation(
     truth_free = truth.free
     n_truth_free = max(1, int(truth_free.sum()))
     traj: list[list[tuple]] = [[] for _ in robots]
+    # others[k]: every robot but k (the circles robot k's laser sees).
+    others = np.array([[j for j in range(len(robots)) if j != k] for k in range(len(robots))], np.int64)
     true_poses = [r.pose for r in robots]
     coverage = 0.0
     t = 0.0
@@ -319,13 +321,14 @@ def run_simulation(
         t = step * PHYSICS_DT_S
         if t >= next_scan - 1e-9:
             next_scan += scan_period
-            discs = np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in true_poses])
+            # All robots scan at once, in one cast; each sees the others as circles.
+            real = np.stack([sn.jitter(angles) for sn in scan_noise])
+            circles = np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in true_poses])
+            scans = caster.cast_many(true_poses, real, circles[others] if others.size else None)
             for k, r in enumerate(robots):
                 pose = true_poses[k]
                 est = odoms[k].peek(pose)
-                others = np.delete(discs, k, axis=0)  # the laser sees the other robots
-                real = scan_noise[k].jitter(angles)
-                ranges = scan_noise[k].corrupt(caster.cast(pose, real, others), pose, real)
+                ranges = scan_noise[k].corrupt(scans[k], pose, real[k])
                 valid = ~np.isnan(ranges)
                 integrate_scan_into(
                     maps[k],

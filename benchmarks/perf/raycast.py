@@ -3,7 +3,9 @@
 ``python -m benchmarks.perf.raycast --json``. Both cast the same scans (360
 beams, 8 m) from 20 start poses in ``office-v0``; the fast ranges are checked
 against the reference (median error and the share within 2 cells) before
-anything is timed.
+anything is timed. ``ratio`` is one scan per call; ``batched`` gives the ratio
+when the scans go through ``cast_many`` 2 and 8 at a time, as the simulator
+casts its robots' scans.
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ import numpy as np
 from benchmarks.perf.common import best_time_s, parser, report
 from sim import LaserConfig, RasterCaster, build_space, cast_reference, make_world, sample_starts
 from sim.run import CAST_RESOLUTION_M
+
+#: Scans per ``cast_many`` call, besides one per ``cast`` call (the headline ratio).
+BATCHES = (2, 8)
 
 
 def range_errors_cells(fast: np.ndarray, ref: np.ndarray, resolution_m: float) -> np.ndarray:
@@ -44,6 +49,15 @@ def main() -> None:
 
     t_ref = best_time_s(lambda: [cast_reference(space, p, angles, laser) for p in poses], repeat=args.repeat)
     t_fast = best_time_s(lambda: [caster.cast(p, angles) for p in poses], repeat=args.repeat)
+    # The simulator casts all its robots' scans in one call (cast_many): time groups of 2 and 8 too.
+    batched = {}
+    for size in BATCHES:
+        calls = [
+            (poses[i : i + size], np.broadcast_to(angles, (len(poses[i : i + size]), len(angles))))
+            for i in range(0, len(poses), size)
+        ]
+        t = best_time_s(lambda calls=calls: [caster.cast_many(g, a) for g, a in calls], repeat=args.repeat)
+        batched[str(size)] = {"fast_s_per_scan": t / len(poses), "ratio": t_ref / t}
     report(
         {
             "benchmark": "raycast",
@@ -53,6 +67,7 @@ def main() -> None:
             "baseline_s_per_scan": t_ref / len(poses),
             "fast_s_per_scan": t_fast / len(poses),
             "ratio": t_ref / t_fast,
+            "batched": batched,
             "target_ratio": 10,
             "median_error_cells": median,
             "within_2_cells": within2,
