@@ -166,3 +166,18 @@ def test_scan_noise_components():
     assert 0.03 < short.mean() < 0.07
     near = np.isfinite(r) & (np.abs(r - 4.0) < 0.3)
     assert 0.03 < np.std(r[near]) < 0.07
+
+
+def test_cast_many_is_cast_scan_by_scan():
+    world = make_world("warehouse-v0", 2)
+    laser = LaserConfig(beams=180, range_max_m=6.0)
+    caster = _caster(world, laser)
+    poses = sample_starts(world, 5, np.random.default_rng(1), robot_radius_m=0.15, min_separation_m=0.4)
+    rng = np.random.default_rng(3)
+    angles = laser.angles() + rng.normal(0.0, 0.01, (len(poses), laser.beams))
+    circles = np.array([(p.x, p.y, 0.15) for p in poses])
+    others = np.array([np.delete(circles, k, axis=0) for k in range(len(poses))])
+    many = caster.cast_many(poses, angles, others)
+    one = np.array([caster.cast(p, a, o) for p, a, o in zip(poses, angles, others, strict=True)])
+    assert np.array_equal(many, one)
+    assert np.isfinite(many).mean() > 0.5
