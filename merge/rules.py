@@ -17,9 +17,14 @@ cell, the rules differ:
   ``w_i = exp(k q_i) / sum_j exp(k q_j)`` (a softmax of the qualities with
   sharpness ``k``, :attr:`RuleParams.sharpness`); for two maps it is the
   logistic ``w_A = 1 / (1 + exp(-k (q_A - q_B)))`` of the quality
-  difference, so only the difference matters, as the seed asks, and equal
-  qualities give the plain mean. The merged log-odds is ``sum_i w_i L_i``
-  (a weighted mean: a map merged with itself comes back unchanged).
+  difference, so only the difference matters, as the seed asks. The maps
+  then vote with these weights: the cell is occupied when the maps calling
+  it occupied hold at least :attr:`RuleParams.occupied_share` of the weight,
+  free otherwise, and its log-odds is the weighted mean over the maps of the
+  winning class (a map merged with itself comes back unchanged). Walls get
+  the lower bar because they are thin and rarely seen: a plain weighted mean
+  of log-odds let a confident free reading of a poor map erase a good map's
+  lightly observed wall, and lost to ``max`` for it.
 * ``reject``: as ``weighted``, but a map's cell is dropped where its quality
   is below :attr:`RuleParams.reject_below` and another map knows the cell at
   higher quality. The best map at a cell is never dropped.
@@ -50,17 +55,27 @@ class RuleParams:
 
     ``sharpness`` is ``k`` of the weight softmax: with ``k = 10`` a quality
     difference of 0.1 gives weights 0.73 / 0.27 and a difference of 0.3 gives
-    0.95 / 0.05. ``reject_below`` is the quality under which a map's region is
-    dropped where another map knows it better (the seed's 0.5 threshold
-    between poor and good).
+    0.95 / 0.05. ``occupied_share`` is the share of the weight that must call a
+    cell occupied for the vote to make it occupied: with ``k = 10`` and 0.15, a
+    map's wall survives against a map calling the cell free unless the free
+    map's quality is higher by more than 0.17. Both were chosen on simulated
+    pairs from training-side seeds (below 1,000,000), never the benchmark's.
+    ``reject_below`` is the quality under which a map's region is dropped
+    where another map knows it better (the seed's 0.5 threshold between poor
+    and good).
     """
 
     sharpness: float = 10.0
+    occupied_share: float = 0.15
     reject_below: float = 0.5
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.sharpness) and self.sharpness >= 0):
             raise ConfigError(f"sharpness must be >= 0, got sharpness={self.sharpness!r}")
+        if not 0.0 < self.occupied_share <= 1.0:
+            raise ConfigError(
+                f"occupied_share must lie in (0, 1], got occupied_share={self.occupied_share!r}"
+            )
         if not 0.0 <= self.reject_below <= 1.0:
             raise ConfigError(f"reject_below must lie in [0, 1], got reject_below={self.reject_below!r}")
 
@@ -150,18 +165,31 @@ def _softmax_weights(q: np.ndarray, known: np.ndarray, sharpness: float) -> np.n
     return _normalise(raw)
 
 
+def _vote(logodds: np.ndarray, known: np.ndarray, w: np.ndarray, occupied_share: float) -> Fusion:
+    """Weighted class vote with a lower bar for occupied; log-odds averaged within the winning class."""
+    occ = known & (logodds > 0)
+    w_occ = (w * occ).sum(axis=0)
+    w_all = (w * known).sum(axis=0)
+    is_occ = (w_occ > 0) & (w_occ >= occupied_share * w_all)
+    winners = np.where(is_occ[None], occ, known & (logodds < 0))
+    ww = _normalise(w * winners)
+    return Fusion((ww * logodds).sum(axis=0).astype(np.float32), ww)
+
+
 def fuse_weighted(
     logodds: np.ndarray, known: np.ndarray, quality: np.ndarray, params: RuleParams = DEFAULT_PARAMS
 ) -> Fusion:
-    """Weighted mean of log-odds, weights a softmax of region quality (see the module docstring).
+    """Quality-weighted vote, weights a softmax of region quality (see the module docstring).
 
-    >>> lo = np.array([[[4.0]], [[-4.0]]], np.float32)
-    >>> q = np.array([[[0.9]], [[0.2]]])
-    >>> round(float(fuse_weighted(lo, lo != 0, q).logodds[0, 0]), 3)
-    3.993
+    The better map wins a disagreement; a wall needs only ``occupied_share`` of the weight:
+
+    >>> lo = np.array([[[4.0, -4.0, 2.0]], [[-4.0, 4.0, -4.0]]], np.float32)
+    >>> q = np.array([[[0.9, 0.9, 0.45]], [[0.2, 0.2, 0.55]]])
+    >>> fuse_weighted(lo, lo != 0, q).logodds.tolist()
+    [[4.0, -4.0, 2.0]]
     """
     w = _softmax_weights(_filled_quality(quality, known), known, params.sharpness)
-    return Fusion((w * logodds).sum(axis=0).astype(np.float32), w)
+    return _vote(logodds, known, w, params.occupied_share)
 
 
 def fuse_reject(
@@ -183,8 +211,7 @@ def fuse_reject(
     else:
         best_other = np.full_like(qk, -np.inf)
     keep = known & ~((q < params.reject_below) & (best_other > q))
-    w = _softmax_weights(q, keep, params.sharpness)
-    return Fusion((w * logodds).sum(axis=0).astype(np.float32), w)
+    return _vote(logodds, keep, _softmax_weights(q, keep, params.sharpness), params.occupied_share)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,9 @@ def merge(
         typer.Option("--truth", help="True map (YAML), in A's frame or the run.json world; for oracle."),
     ] = None,
     sharpness: Annotated[float, typer.Option("--sharpness", help="k of the quality-weight softmax.")] = 10.0,
+    occupied_share: Annotated[
+        float, typer.Option("--occupied-share", help="Weight share that makes a cell occupied in the vote.")
+    ] = 0.15,
     reject_below: Annotated[
         float, typer.Option("--reject-below", help="Quality under which reject drops.")
     ] = 0.5,
@@ -74,7 +77,7 @@ def merge(
     if out.suffix.lower() not in (".yaml", ".yml"):
         raise OutputError("the merged map must be a .yaml path", path=out)
     rule = get_rule(method)
-    params = RuleParams(sharpness=sharpness, reject_below=reject_below)
+    params = RuleParams(sharpness=sharpness, occupied_share=occupied_share, reject_below=reject_below)
     if rule.quality == "true" and truth is None:
         raise ConfigError(f"merge method {method!r} needs --truth")
     check_writable_dir(out.parent if str(out.parent) else ".")

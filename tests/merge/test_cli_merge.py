@@ -187,16 +187,10 @@ def test_bad_inputs_exit_2(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured (seeds 1-3, office-v0, interim quality model): naive 17.8, max 10.61, weighted 10.75, "
-    "reject 10.74 cells; weighted is 40 % below naive but not below max (it averages walls away where the "
-    "poor map says free, and the CNN's region qualities barely separate the two maps)",
-)
 def test_weighted_and_reject_beat_naive_and_max_on_very_different_pairs(tmp_path):
-    """--noise 0.1,0.9 over three seeds: mean ψ (masked to observed cells) against the truth."""
+    """--noise 0.1,0.9 over five seeds: mean ψ (masked to observed cells) against the truth."""
     psi = {m: [] for m in ("naive", "max", "weighted", "reject")}
-    for seed in (1, 2, 3):
+    for seed in (1, 2, 3, 4, 5):
         d = tmp_path / f"s{seed}"
         r = run(
             "simulate",

@@ -79,16 +79,26 @@ def test_max_prefers_occupied_over_free_over_unknown():
 
 
 def test_weighted_follows_the_quality_difference():
-    a = OccupancyGrid(np.full((1, 3), 4.0, np.float32), 0.1)
-    b = OccupancyGrid(np.full((1, 3), -4.0, np.float32), 0.1)
-    qa = np.array([[0.9, 0.5, 0.1]], np.float32)
-    qb = np.array([[0.1, 0.5, 0.9]], np.float32)
+    """A says occupied, B free: the documented weights decide the vote; walls need only 15 %."""
+    a = OccupancyGrid(np.full((1, 5), 4.0, np.float32), 0.1)
+    b = OccupancyGrid(np.full((1, 5), -4.0, np.float32), 0.1)
+    # w_A = 1 / (1 + exp(-10 (qa - qb))) = 0.15 at qa - qb = -0.1735.
+    qa = np.array([[0.9, 0.5, 0.1, 0.34, 0.31]], np.float32)
+    qb = np.array([[0.1, 0.5, 0.9, 0.50, 0.50]], np.float32)
     out, fusion = merge_aligned([a, b], "weighted", quality=[qa, qb], params=RuleParams(sharpness=10.0))
-    w = 1 / (1 + np.exp(-10 * 0.8))  # the documented logistic of the difference
-    np.testing.assert_allclose(fusion.weights[0, 0], [w, 0.5, 1 - w], rtol=1e-6)
-    np.testing.assert_allclose(out.logodds[0], [4 * (2 * w - 1), 0.0, -4 * (2 * w - 1)], rtol=1e-5, atol=1e-6)
-    # Only the difference matters, not the level.
-    out2, _ = merge_aligned([a, b], "weighted", quality=[qa * 0.5, qb * 0.5 + 0.0], params=RuleParams(5.0))
+    assert out.logodds[0].tolist() == [4.0, 4.0, -4.0, 4.0, -4.0]
+    np.testing.assert_allclose(fusion.weights[0, 0], [1, 1, 0, 1, 0])  # the winning class holds the cell
+
+
+def test_weighted_averages_within_the_winning_class():
+    a = OccupancyGrid(np.full((1, 2), -2.0, np.float32), 0.1)
+    b = OccupancyGrid(np.array([[-4.0, 3.0]], np.float32), 0.1)
+    qa, qb = np.full((1, 2), 0.6, np.float32), np.full((1, 2), 0.5, np.float32)
+    out, fusion = merge_aligned([a, b], "weighted", quality=[qa, qb], params=RuleParams(sharpness=10.0))
+    w = 1 / (1 + np.exp(-1.0))
+    np.testing.assert_allclose(out.logodds[0], [-2 * w - 4 * (1 - w), 3.0], rtol=1e-6)
+    # Only the difference of the qualities matters, not their level.
+    out2, _ = merge_aligned([a, b], "weighted", quality=[qa * 0.5, qb * 0.5], params=RuleParams(5.0))
     out3, _ = merge_aligned(
         [a, b], "weighted", quality=[qa * 0.5 + 0.3, qb * 0.5 + 0.3], params=RuleParams(5.0)
     )
@@ -96,13 +106,14 @@ def test_weighted_follows_the_quality_difference():
 
 
 def test_reject_drops_the_poorer_map_only_below_the_threshold():
-    a = OccupancyGrid(np.full((1, 3), 4.0, np.float32), 0.1)
+    a = OccupancyGrid(np.full((1, 3), -2.0, np.float32), 0.1)
     b = OccupancyGrid(np.full((1, 3), -4.0, np.float32), 0.1)
     qa = np.array([[0.45, 0.7, 0.45]], np.float32)
     qb = np.array([[0.40, 0.6, 0.45]], np.float32)
     out, fusion = merge_aligned([a, b], "reject", quality=[qa, qb])
-    assert fusion.weights[1, 0, 0] == 0 and out.logodds[0, 0] == 4.0  # B below 0.5 and A better: dropped
-    assert 0 < fusion.weights[1, 0, 1] < 0.5  # both above the threshold: weighted
+    assert fusion.weights[1, 0, 0] == 0 and out.logodds[0, 0] == -2.0  # B below 0.5 and A better: dropped
+    w = 1 / (1 + np.exp(-1.0))
+    assert out.logodds[0, 1] == pytest.approx(-2 * w - 4 * (1 - w))  # both above the threshold: weighted
     assert fusion.weights[0, 0, 2] == pytest.approx(0.5)  # equal qualities: nobody is dropped
 
 
