@@ -116,18 +116,15 @@ def extract(array: np.ndarray, positions: np.ndarray, size: int = FRAGMENT_CELLS
     return np.ascontiguousarray(windows[pos[:, 0], pos[:, 1]])
 
 
-def region_mean(
+def region_sums(
     values: np.ndarray, positions: np.ndarray, shape: tuple[int, int], size: int = FRAGMENT_CELLS
-) -> np.ndarray:
-    """Per cell, the mean of ``values`` over the fragments that cover it; NaN where none does.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell, the sum of ``values`` over the fragments that cover it, and how many do.
 
     ``values[i]`` belongs to the fragment whose first cell is ``positions[i]``.
     A cell (r, c) is covered by the fragments starting in
-    ``[r - size + 1, r] x [c - size + 1, c]``, so the sums are box sums over a
-    grid of fragment starts.
-
-    >>> region_mean(np.array([1.0, 0.0]), np.array([[0, 0], [0, 1]]), (1, 3), size=1)
-    array([[ 1.,  0., nan]], dtype=float32)
+    ``[r - size + 1, r] x [c - size + 1, c]``, so both are box sums over a
+    grid of fragment starts. Returns two float64 ``shape`` arrays.
     """
     h, w = shape
     starts_sum = np.zeros((h + size - 1, w + size - 1))
@@ -136,11 +133,26 @@ def region_mean(
     # Padding by size-1 on the top/left makes box window (r, c) cover starts r-size+1..r.
     np.add.at(starts_sum, (pos[:, 0] + size - 1, pos[:, 1] + size - 1), np.asarray(values, np.float64))
     np.add.at(starts_cnt, (pos[:, 0] + size - 1, pos[:, 1] + size - 1), 1.0)
-    total, count = box_sums(starts_sum, size), box_sums(starts_cnt, size)
-    out = np.full(shape, np.nan, np.float32)
+    return box_sums(starts_sum, size), box_sums(starts_cnt, size)
+
+
+def mean_or_nan(total: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """``total / count`` as float32, NaN where ``count`` is 0."""
+    out = np.full(total.shape, np.nan, np.float32)
     covered = count > 0.5
     out[covered] = (total[covered] / count[covered]).astype(np.float32)
     return out
+
+
+def region_mean(
+    values: np.ndarray, positions: np.ndarray, shape: tuple[int, int], size: int = FRAGMENT_CELLS
+) -> np.ndarray:
+    """Per cell, the mean of ``values`` over the fragments that cover it; NaN where none does.
+
+    >>> region_mean(np.array([1.0, 0.0]), np.array([[0, 0], [0, 1]]), (1, 3), size=1)
+    array([[ 1.,  0., nan]], dtype=float32)
+    """
+    return mean_or_nan(*region_sums(values, positions, shape, size))
 
 
 def to_model_resolution(grid: OccupancyGrid, resolution_m: float = MODEL_RESOLUTION_M) -> OccupancyGrid:

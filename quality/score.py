@@ -5,7 +5,9 @@ resolution (0.05 m: 32 cells = 1.6 m whatever the source resolution, see
 :func:`quality.fragments.to_model_resolution`), every qualifying fragment on
 the stride-8 lattice gets P(good) from one dense pass of QualityNet, the
 overall score is their mean, and a cell's region quality is the mean P(good)
-of the fragments covering it, returned on the map's own cells. A map with no
+of the fragments covering it, returned on the map's own cells. Beyond the
+seed, this is done for the map's 4 quarter-turn orientations and pooled (see :func:`score`),
+which makes the score invariant to rotations by 90 degrees. A map with no
 qualifying fragment has score ``None``: there is nothing to judge, which is
 not the same as a bad map.
 """
@@ -23,9 +25,10 @@ from quality.fragments import (
     EVAL_STEP,
     FRAGMENT_CELLS,
     lattice_positions,
+    mean_or_nan,
     qualifying_windows,
-    region_mean,
     region_on_grid,
+    region_sums,
     to_model_resolution,
 )
 from quality.model import QualityModel, load_model
@@ -73,6 +76,11 @@ def _as_model(model: QualityModel | str | Path | None) -> QualityModel:
     return model if isinstance(model, QualityModel) else load_model(model)
 
 
+def quarter_turns(a: np.ndarray) -> list[tuple[np.ndarray, int]]:
+    """``a`` turned by 0, 1, 2 and 3 quarter turns, each with its ``k``."""
+    return [(np.rot90(a, k), k) for k in range(4)]
+
+
 def score(
     grid: OccupancyGrid,
     *,
@@ -84,6 +92,14 @@ def score(
     ``model`` is a loaded :class:`~quality.model.QualityModel`, a checkpoint
     path, or ``None`` for the shipped default model.
 
+    Beyond the seed, the map is judged in its 4 orientations by quarter turns,
+    each with its own stride-8 lattice, and the score and region map average
+    over the fragments of all of them. The set of views of a map turned by 90
+    degrees is the same set, so its score is the same (to float rounding), and
+    the 4 lattices sample the map more evenly than one. ``fragments`` counts
+    the qualifying fragments of the map as given (one lattice, the seed's
+    count); ``fragment_good`` and ``positions`` are those fragments'.
+
     >>> empty = OccupancyGrid.from_trinary(np.full((40, 40), -1), 0.05)
     >>> r = score(empty)
     >>> r.score, r.fragments, bool(np.isnan(r.region).all())
@@ -91,15 +107,25 @@ def score(
     """
     m = _as_model(model)
     g = to_model_resolution(grid, m.resolution_m)
-    pos = lattice_positions(qualifying_windows(g), EVAL_STEP)
-    if len(pos):
-        dense = dense_good_prob(m.net, g.prob, tile_outputs=tile_outputs)
-        good = dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
-    else:
+    total, count = np.zeros(g.shape), np.zeros(g.shape)
+    all_good: list[np.ndarray] = []
+    for logodds, k in quarter_turns(g.logodds):
+        view = g.with_logodds(logodds)
+        pos = lattice_positions(qualifying_windows(view), EVAL_STEP)
         good = np.zeros(0, np.float32)
-    region = region_on_grid(region_mean(good, pos, g.shape), g.spec, grid.spec)
-    overall = float(good.astype(np.float64).mean()) if len(good) else None
-    return QualityReport(overall, int(len(pos)), region, m.resolution_m, good, pos)
+        if len(pos):
+            dense = dense_good_prob(m.net, view.prob, tile_outputs=tile_outputs)
+            good = dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
+        t, c = region_sums(good, pos, view.shape)
+        total += np.rot90(t, -k)
+        count += np.rot90(c, -k)
+        all_good.append(good)
+        if k == 0:
+            own_pos, own_good = pos, good
+    region = region_on_grid(mean_or_nan(total, count), g.spec, grid.spec)
+    pooled = np.concatenate(all_good)
+    overall = float(pooled.astype(np.float64).mean()) if len(pooled) else None
+    return QualityReport(overall, int(len(own_pos)), region, m.resolution_m, own_good, own_pos)
 
 
 #: Heatmap colours (RGB): the seed's Figures 1 and 6 use green for good, red for poor.
