@@ -4,8 +4,9 @@
 fragment on the stride-8 lattice of a 1000 x 1000 map; they must agree to 1e-4
 (``max_abs_diff``) before they are timed. ``--memory`` also scores a
 4000 x 4000 map densely in a fresh process and reports that process's peak
-resident memory (``ru_maxrss``), with the resident memory it had before
-scoring, so that the cost of scoring itself can be read off.
+resident memory (``ru_maxrss``), and how far that peak lies above the
+resident memory after the imports and the model (the map itself, 64 MiB,
+and the scoring).
 """
 
 from __future__ import annotations
@@ -27,9 +28,10 @@ import numpy as np
 from quality.model import load_model
 from quality.net import dense_good_prob
 net = load_model().net
+status = open("/proc/self/status").read().split("VmRSS:")[1]
+before = int(status.split()[0])  # current resident KiB, after imports and the model
 rng = np.random.default_rng(0)
-prob = np.where(rng.random(({n}, {n})) < 0.05, 1.0, 0.0).astype(np.float32)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+prob = (rng.random(({n}, {n}), dtype=np.float32) < 0.05).astype(np.float32)
 out = dense_good_prob(net, prob)
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({{"before_kib": before, "peak_kib": after, "outputs": list(out.shape)}}))
@@ -75,8 +77,8 @@ def main() -> None:
         mem = json.loads(proc.stdout)
         result["memory_4000"] = {
             "peak_rss_gib": mem["peak_kib"] / 2**20,
-            "rss_before_scoring_gib": mem["before_kib"] / 2**20,
-            "scoring_gib": (mem["peak_kib"] - mem["before_kib"]) / 2**20,
+            "rss_after_imports_gib": mem["before_kib"] / 2**20,
+            "peak_above_imports_gib": (mem["peak_kib"] - mem["before_kib"]) / 2**20,
             "outputs": mem["outputs"],
         }
     report(result, as_json=args.json)
