@@ -158,6 +158,10 @@ def score(
     from quality.score import score as score_map
     from quality.score import write_heatmap
 
+    if heatmap is not None and heatmap.suffix.lower() != ".png":
+        from mapping import OutputError
+
+        raise OutputError("heatmap output must end in .png", path=heatmap)
     m = load_model(model)  # a bad checkpoint fails before the map is read
     grid = load_user_map(map_path, resolution_m=resolution, max_cells=max_cells)
     report = score_map(grid, model=m)
