@@ -21,19 +21,19 @@ EXECUTORS = ("local", "ray")
 
 
 def _init_worker() -> None:
-    """One BLAS/torch thread for every trial, wherever it runs.
+    """One torch and one OpenCV thread for every trial, wherever it runs.
 
-    The pool already uses every core, and float32 reductions summed by a
-    different number of threads differ in their last bits: with one thread
-    everywhere, inline, pool and Ray runs give the same bytes.
+    Parallelism comes from running trials side by side; threads inside a trial
+    would only fight the other workers for the cores. And float32 reductions
+    summed by a different number of threads differ in their last bits: with
+    one thread everywhere, inline, pool and Ray runs give the same bytes.
     """
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
+    import cv2
+    import torch
 
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a hard dependency
-        pass
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
 
 
 def check_executor(executor: str, address: str | None = None) -> None:
@@ -79,8 +79,11 @@ def run_all(
 
 
 def _run_pool(fn, items, *, workers: int):
-    # spawn, not fork: torch and OpenCV keep threads that a fork would copy in a bad state.
-    ctx = multiprocessing.get_context("spawn")
+    # Not a plain fork: torch and OpenCV keep threads that a fork would copy in a bad state.
+    # A fork server is a fresh single-threaded process; it imports the trial's modules once
+    # (the preload), and every worker forks from it already warm.
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload([getattr(fn, "__module__", "__main__")])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
         pending = {pool.submit(fn, item): item for item in items}
         try:
