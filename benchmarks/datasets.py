@@ -28,13 +28,14 @@ import json
 import math
 import tempfile
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from benchmarks.executors import check_executor, run_all
 from mapping import (
     LOGODDS_LIMIT,
     ConfigError,
@@ -82,7 +83,6 @@ class FragmentsConfig:
     worlds: tuple[str, ...] = ()
     balance: bool = False
     source: str = "sim"
-    workers: int = 1
     max_shift_cells: int = MAX_SHIFT_CELLS
 
     def __post_init__(self) -> None:
@@ -92,8 +92,8 @@ class FragmentsConfig:
             raise ConfigError(
                 f"seed must be in [0, {EVAL_SEED_MIN}) (higher seeds are reserved for evaluation)"
             )
-        if self.per_map < 1 or self.robots < 1 or self.workers < 1 or not self.duration_s > 0:
-            raise ConfigError("per_map, robots and workers must be >= 1 and duration_s > 0")
+        if self.per_map < 1 or self.robots < 1 or not self.duration_s > 0:
+            raise ConfigError("per_map and robots must be >= 1 and duration_s > 0")
         if not 0 <= self.max_shift_cells <= 8:
             raise ConfigError(
                 f"max_shift_cells must be in 0..8, got max_shift_cells={self.max_shift_cells!r}"
@@ -315,31 +315,35 @@ def label_balance(good: np.ndarray, noise: np.ndarray) -> dict[str, dict]:
     return out
 
 
-def generate(config: FragmentsConfig, out_dir: str | Path, *, progress=None) -> dict:
+def generate(
+    config: FragmentsConfig,
+    out_dir: str | Path,
+    *,
+    executor: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    progress=None,
+) -> dict:
     """Make the dataset in ``out_dir``; returns the manifest (also written as ``manifest.json``).
 
-    ``progress(n)`` is called as maps finish. With ``workers > 1`` the maps
-    are made in a process pool; results are gathered in job order, so the
-    bytes do not depend on the number of workers.
+    The maps are made by :func:`benchmarks.executors.run_all` (in this process,
+    a local pool or Ray); ``progress(n)`` is called as they finish. Results are
+    put back in job order, so the bytes do not depend on the executor or the
+    number of workers.
     """
     from sim.worlds import world_ids
 
+    check_executor(executor, address)
     out_dir = check_writable_dir(out_dir)
     jobs = plan_jobs(config, world_ids())
     label_config = LabelConfig(max_shift_cells=config.max_shift_cells)
-    if config.workers > 1:
-        with ProcessPoolExecutor(max_workers=config.workers) as pool:
-            results = []
-            for res in pool.map(label_job, jobs, [label_config] * len(jobs)):
-                results.append(res)
-                if progress:
-                    progress(1)
-    else:
-        results = []
-        for job in jobs:
-            results.append(label_job(job, label_config))
-            if progress:
-                progress(1)
+    order = {id(job): k for k, job in enumerate(jobs)}
+    results: list = [None] * len(jobs)
+    work = partial(label_job, label_config=label_config)
+    for job, res in run_all(work, jobs, executor=executor, workers=workers, address=address):
+        results[order[id(job)]] = res
+        if progress:
+            progress(1)
     records, splits, balance = [], {}, {}
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 1]))
     for split in SPLITS:

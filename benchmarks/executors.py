@@ -83,7 +83,7 @@ def _run_pool(fn, items, *, workers: int):
     # A fork server is a fresh single-threaded process; it imports the trial's modules once
     # (the preload), and every worker forks from it already warm.
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload([getattr(fn, "__module__", "__main__")])
+    ctx.set_forkserver_preload([getattr(getattr(fn, "func", fn), "__module__", "__main__")])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
         pending = {pool.submit(fn, item): item for item in items}
         try:

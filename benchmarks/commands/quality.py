@@ -16,7 +16,9 @@ def fragments(
     out: Annotated[Path, typer.Option("--out", help="Folder for the shards and manifest.json.")],
     maps: Annotated[int, typer.Option("--maps", min=3, help="Simulation runs, over all splits.")] = 40,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Dataset seed (< 1,000,000).")] = 0,
-    workers: Annotated[int, typer.Option("--workers", min=1, help="Processes running simulations.")] = 1,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Simulations run side by side.")] = 1,
+    executor: Annotated[str, typer.Option("--executor", help="local (process pool) or ray.")] = "local",
+    address: Annotated[str | None, typer.Option("--address", help="Ray cluster address (with ray).")] = None,
     per_map: Annotated[int, typer.Option("--per-map", min=1, help="Random fragments per robot map.")] = 200,
     robots: Annotated[int, typer.Option("--robots", min=1, help="Robots per run.")] = 2,
     duration: Annotated[float, typer.Option("--duration", help="Simulated seconds per run.")] = 60.0,
@@ -49,7 +51,6 @@ def fragments(
         worlds=tuple(world or ()),
         balance=balance,
         source=source,
-        workers=workers,
         max_shift_cells=max_shift,
     )
     unknown = sorted(set(config.worlds) - set(world_ids()))
@@ -58,7 +59,9 @@ def fragments(
 
         raise WorldError(f"unknown world {unknown[0]!r}; valid ids: {', '.join(world_ids())}")
     with progress_bar("simulating and labelling", len(plan_jobs(config, world_ids()))) as advance:
-        manifest = generate(config, out, progress=advance)
+        manifest = generate(
+            config, out, executor=executor, workers=workers, address=address, progress=advance
+        )
     summary = {s: {k: v for k, v in d.items() if k != "shards"} for s, d in manifest["splits"].items()}
     if json_out:
         emit_json({"out": str(out), "splits": summary, "label_balance": manifest["label_balance"]})

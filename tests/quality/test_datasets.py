@@ -68,11 +68,14 @@ def test_synthetic_dataset_manifest_and_shards(synthetic):
     assert len(manifest_sha256(out)) == 64
 
 
-def test_generation_is_deterministic_whatever_the_workers(tmp_path, synthetic):
-    _, first = synthetic
-    cfg = FragmentsConfig(maps=4, per_map=30, source="synthetic", worlds=("maze-v0",), workers=2)
-    generate(cfg, tmp_path)
-    out0 = synthetic[0]
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_generation_is_deterministic_whatever_the_executor(tmp_path, synthetic, executor):
+    if executor == "ray":
+        pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
+    out0, first = synthetic
+    cfg = FragmentsConfig(maps=4, per_map=30, source="synthetic", worlds=("maze-v0",))
+    assert generate(cfg, tmp_path, executor=executor, workers=2) == first
+    assert (tmp_path / "manifest.json").read_bytes() == (out0 / "manifest.json").read_bytes()
     for name in ("train-000.npz", "val-000.npz", "test-000.npz"):
         a, b = np.load(out0 / name), np.load(tmp_path / name)
         assert all(np.array_equal(a[k], b[k]) for k in a.files)
