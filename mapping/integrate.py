@@ -88,9 +88,16 @@ def scan_window(
     lo = np.minimum(start, end.min(axis=0))  # (row, col) of the bitmap's first cell
     hi = np.maximum(start, end.max(axis=0))
     win_h, win_w = (hi - lo + 1).tolist()
-    segments = np.empty((end.shape[0], 2, 2), np.int32)  # (beam, point, xy) in bitmap pixels
-    segments[:, 0] = (start - lo)[::-1]
-    segments[:, 1] = (end - lo)[:, ::-1]
+    # Beams in pairs, as 3-point polylines end -> sensor -> end: half the polylines
+    # (OpenCV's per-polyline cost) for the same pixels, since OpenCV draws every line
+    # left to right, whichever way it is given. An odd beam is paired with itself.
+    ends_xy = (end - lo)[:, ::-1]  # (B, 2) as (x, y) bitmap pixels
+    if len(ends_xy) % 2:
+        ends_xy = np.vstack([ends_xy, ends_xy[-1:]])
+    segments = np.empty((len(ends_xy) // 2, 3, 2), np.int32)  # (pair, point, xy)
+    segments[:, 0] = ends_xy[0::2]
+    segments[:, 1] = (start - lo)[::-1]
+    segments[:, 2] = ends_xy[1::2]
     free = np.zeros((win_h, win_w), np.uint8)
     cv2.polylines(free, segments, isClosed=False, color=1, thickness=1, lineType=cv2.LINE_8)
     r0, c0 = max(lo[0], 0), max(lo[1], 0)
