@@ -112,8 +112,12 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point."""
+    from cv2.utils import logging as cv_logging
+
     import benchmarks.commands  # noqa: F401  (registers every command on ``app``)
 
+    # OpenCV logs decoder complaints itself; gridmerge reports the failure in its own one line.
+    cv_logging.setLogLevel(cv_logging.LOG_LEVEL_SILENT)
     warnings.showwarning = _show_warning
     try:
         app(args=argv, prog_name="gridmerge")

@@ -14,6 +14,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import warnings
+from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -83,6 +85,11 @@ class ResultStore:
             )
 
     def _read(self) -> list[dict]:
+        """The rows of the whole trials already recorded.
+
+        Atomic writes leave only whole trials; a table edited by hand may not, so
+        unparsable rows are an error and incomplete trials are dropped (and rerun).
+        """
         try:
             with self.csv_path.open(newline="", encoding="utf-8") as fh:
                 reader = csv.DictReader(fh)
@@ -91,9 +98,27 @@ class ResultStore:
                         f"unexpected columns {reader.fieldnames}; not a gridmerge trials table",
                         path=self.csv_path,
                     )
-                return list(reader)
+                rows = list(reader)
         except (OSError, UnicodeDecodeError, csv.Error) as exc:
             raise ConfigError(f"unreadable trials table: {exc}", path=self.csv_path) from None
+        for line, row in enumerate(rows, start=2):
+            try:
+                _parse(row)
+            except (TypeError, ValueError, AttributeError):
+                raise ConfigError(
+                    f"line {line} is damaged; delete the file or use --fresh", path=self.csv_path
+                ) from None
+        methods: dict[str, set[str]] = defaultdict(set)
+        for row in rows:
+            methods[row["trial"]].add(row["method"])
+        incomplete = sorted(t for t, m in methods.items() if m != set(METHODS))
+        if incomplete:
+            warnings.warn(
+                f"{self.csv_path}: dropping {len(incomplete)} incomplete trials, to be run again: "
+                f"{', '.join(incomplete)}",
+                stacklevel=2,
+            )
+        return [row for row in rows if row["trial"] not in incomplete]
 
     @property
     def done(self) -> set[str]:
@@ -110,17 +135,21 @@ class ResultStore:
         atomic_write_bytes(self.csv_path, _encode(self.rows))
 
 
+def _parse(row: dict) -> dict:
+    """A row with its numbers parsed (raises on a damaged row)."""
+    out = dict(row)
+    for k in ("psi_masked_cells", "psi_masked_m", "psi_cells", "psi_m", "omega", "time_s"):
+        out[k] = float(row[k])
+    out["index"] = int(row["index"])
+    out["noise"] = tuple(float(v) for v in row["noise_levels"].split(";"))
+    out["inputs_psi"] = tuple(float(v) for v in row["input_psi_masked_cells"].split(";"))
+    out["inputs_quality"] = tuple(
+        float("nan") if v == "" else float(v) for v in row["input_quality"].split(";")
+    )
+    return out
+
+
 def read_rows(csv_path: Path) -> list[dict]:
     """The rows of a trials table, numbers parsed (for the summary and plots)."""
     with Path(csv_path).open(newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    for row in rows:
-        for k in ("psi_masked_cells", "psi_masked_m", "psi_cells", "psi_m", "omega", "time_s"):
-            row[k] = float(row[k])
-        row["index"] = int(row["index"])
-        row["noise"] = tuple(float(v) for v in row["noise_levels"].split(";"))
-        row["inputs_psi"] = tuple(float(v) for v in row["input_psi_masked_cells"].split(";"))
-        row["inputs_quality"] = tuple(
-            float("nan") if v == "" else float(v) for v in row["input_quality"].split(";")
-        )
-    return rows
+        return [_parse(row) for row in csv.DictReader(fh)]

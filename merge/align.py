@@ -51,6 +51,8 @@ from mapping import (
 
 #: Refuse alignments whose confidence is below this (see :func:`verify`).
 DEFAULT_MIN_CONFIDENCE = 0.7
+#: Maps with fewer occupied cells than this are refused: too little wall to align on.
+MIN_WALL_CELLS = 20
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
 INLIER_RADIUS_CELLS = 2.0
 #: The inlier ratio maps linearly onto [0, 1] between these two (chance agreement of unrelated
@@ -198,6 +200,11 @@ def _prepare(a: OccupancyGrid, b: OccupancyGrid) -> tuple[OccupancyGrid, Occupan
     for name, g in (("A", a), ("B", b)):
         if not g.occupied.any():
             raise MapValueError(f"map {name} has no occupied cell: nothing to align on")
+        if int(g.occupied.sum()) < MIN_WALL_CELLS:
+            raise AlignmentRefused(
+                f"map {name} has only {int(g.occupied.sum())} occupied cells; at least {MIN_WALL_CELLS} "
+                "are needed to estimate an alignment (give --transform)"
+            )
     a, b = _common_resolution(a, b)
     return crop_unknown(a, 2), crop_unknown(b, 2)
 

@@ -27,7 +27,15 @@ from pathlib import Path
 import numpy as np
 
 import quality
-from mapping import GridSpec, MapFormatError, MapValueError, OccupancyGrid, Pose2, resample_onto
+from mapping import (
+    DEFAULT_MAX_CELLS,
+    GridSpec,
+    MapFormatError,
+    MapValueError,
+    OccupancyGrid,
+    Pose2,
+    resample_onto,
+)
 from merge.align import (
     DEFAULT_ESTIMATOR,
     DEFAULT_MIN_CONFIDENCE,
@@ -172,10 +180,22 @@ def _world_pose(robots, name: str, path: Path) -> Pose2:
 
 
 def place(
-    grids: Sequence[OccupancyGrid], poses: Sequence[Pose2]
+    grids: Sequence[OccupancyGrid], poses: Sequence[Pose2], *, max_cells: int = DEFAULT_MAX_CELLS
 ) -> tuple[GridSpec, list[OccupancyGrid], list[bool]]:
-    """The output grid, every map on it, and which maps changed resolution."""
+    """The output grid, every map on it, and which maps changed resolution.
+
+    A canvas over ``max_cells`` is refused before anything is allocated: it
+    means the poses put the maps far apart, which is almost always a wrong transform.
+    """
     canvas = canvas_for(list(grids), list(poses))
+    h, w = canvas.shape
+    if h * w > max_cells:
+        width_m, height_m = canvas.size_m
+        raise MapValueError(
+            f"the merged map would be {w:,} x {h:,} = {h * w:,} cells ({width_m:,.0f} x {height_m:,.0f} m), "
+            f"over the limit of {max_cells:,}: do the transforms put the maps that far apart? "
+            "(raise it with --max-cells)"
+        )
     aligned = [
         g if g.spec == canvas else resample_onto(g, canvas, p) for g, p in zip(grids, poses, strict=True)
     ]
@@ -261,6 +281,7 @@ def merge_maps(
     params: RuleParams = DEFAULT_PARAMS,
     model=None,
     names: Sequence[str] | None = None,
+    max_cells: int = DEFAULT_MAX_CELLS,
 ) -> MergeOutput:
     """Merge two or more maps with a registered rule (see :mod:`merge.rules`).
 
@@ -287,7 +308,7 @@ def merge_maps(
             raise MapValueError(f"got {len(poses)} poses for {len(grids)} maps (one per map after the first)")
         all_poses = [_IDENTITY, *(poses or [_IDENTITY] * (len(grids) - 1))]
         alignments = [None] * len(grids)
-    canvas, aligned, resampled = place(grids, all_poses)
+    canvas, aligned, resampled = place(grids, all_poses, max_cells=max_cells)
     regions_c: list[np.ndarray | None] = [None] * len(grids)
     scores: list[float | None] = [None] * len(grids)
     if rule.quality is not None:

@@ -104,12 +104,23 @@ def load_split(data_dir: str | Path, split: str, manifest: dict | None = None) -
         path = data_dir / name
         try:
             with np.load(path, allow_pickle=False) as z:
-                for k in SHARD_FIELDS:
-                    parts[k].append(z[k])
+                shard = {k: z[k] for k in SHARD_FIELDS}
         except FileNotFoundError:
             raise DatasetError(f"shard listed in the manifest is missing ({split})", path=path) from None
         except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
             raise DatasetError(f"unreadable shard ({exc})", path=path) from None
+        n = len(shard["map"])
+        if shard["map"].shape[1:] != (FRAGMENT_CELLS, FRAGMENT_CELLS):
+            raise DatasetError(
+                f"fragments must be {FRAGMENT_CELLS}x{FRAGMENT_CELLS}, got {shard['map'].shape[1:]}",
+                path=path,
+            )
+        if any(len(shard[k]) != n for k in SHARD_FIELDS):
+            raise DatasetError(
+                f"shard arrays differ in length: { {k: len(v) for k, v in shard.items()} }", path=path
+            )
+        for k in SHARD_FIELDS:
+            parts[k].append(shard[k])
     if not parts["good"]:
         return FragmentSet(
             np.zeros((0, FRAGMENT_CELLS, FRAGMENT_CELLS), np.float32),

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import functools
 import io
-import pickle
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,10 +74,10 @@ def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityM
             **where,
         )
     arch = ckpt.get("architecture")
+    if not isinstance(arch, dict):
+        raise ModelError(f"checkpoint has no architecture description, got {type(arch).__name__}", **where)
     if arch != ARCHITECTURE:
-        diff = sorted(
-            k for k in set(ARCHITECTURE) | set(arch or {}) if (arch or {}).get(k) != ARCHITECTURE.get(k)
-        )
+        diff = sorted(k for k in set(ARCHITECTURE) | set(arch) if arch.get(k) != ARCHITECTURE.get(k))
         raise ModelError(f"checkpoint is of another architecture (differs in {', '.join(diff)})", **where)
     resolution_m = ckpt.get("resolution_m")
     if not isinstance(resolution_m, float) or not resolution_m > 0:
@@ -102,7 +100,7 @@ def read_checkpoint(path: str | Path) -> dict:
         raise ModelError("model file does not exist", path=path)
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as exc:
+    except Exception as exc:  # noqa: BLE001 - torch's unpickler raises anything (KeyError, ...) on garbage
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise ModelError(f"not a readable model checkpoint ({first[:200]})", path=path) from None
 

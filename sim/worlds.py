@@ -24,6 +24,8 @@ from mapping import ConfigError, GridSpec, MapFormatError, MapValueError, Occupa
 
 #: Default half-thickness of a wall (metres).
 WALL_RADIUS_M = 0.05
+#: Worlds larger than this on a side are refused (a 0.05 m truth would be 100 M cells beyond it).
+MAX_EXTENT_M = 500.0
 #: Resolution assumed for a bare image (PNG/PGM) given as a world without a YAML.
 DEFAULT_IMAGE_RESOLUTION_M = 0.05
 
@@ -64,8 +66,15 @@ class World:
             raise WorldError(f"world {self.id!r} has no walls")
         pts = [seg[:, :2], seg[:, 2:], *polys]
         allpts = np.concatenate(pts) if pts else np.zeros((1, 2))
+        if not (np.isfinite(allpts).all() and np.isfinite(rad).all()):
+            raise WorldError(f"world {self.id!r} has non-finite coordinates")
         pad = float(rad.max()) if len(rad) else 0.0
         lo, hi = allpts.min(axis=0) - pad, allpts.max(axis=0) + pad
+        if (hi - lo).max() > MAX_EXTENT_M:
+            raise WorldError(
+                f"world {self.id!r} spans {(hi - lo).max():,.0f} m, more than {MAX_EXTENT_M:,.0f} m: "
+                "are the coordinates in metres?"
+            )
         for a in (seg, rad):
             a.setflags(write=False)
         object.__setattr__(self, "segments", seg)
@@ -476,9 +485,9 @@ def world_from_yaml(path: str | Path) -> World:
     if "image" in doc:  # a ROS map YAML, not a world description
         return world_from_map(path)
     _check_keys(doc, _YAML_KEYS, "the world", path)
-    thick = float(doc.get("wall_thickness_m", 2 * WALL_RADIUS_M))
-    if not thick > 0:
-        raise WorldError(f"wall_thickness_m must be > 0, got {thick!r}", path=path)
+    thick = doc.get("wall_thickness_m", 2 * WALL_RADIUS_M)
+    if isinstance(thick, bool) or not isinstance(thick, int | float) or not 0 < thick < math.inf:
+        raise WorldError(f"wall_thickness_m must be a number > 0, got {thick!r}", path=path)
     b = _Builder(thick / 2)
     try:
         for s in doc.get("segments") or []:
@@ -496,7 +505,10 @@ def world_from_yaml(path: str | Path) -> World:
         raise WorldError(f"malformed geometry: {exc!r}", path=path) from None
     if not b.segments and not b.polygons:
         raise WorldError("the world has no walls", path=path)
-    return b.build(str(doc.get("name", path.stem)), None, source="yaml")
+    try:
+        return b.build(str(doc.get("name", path.stem)), None, source="yaml")
+    except WorldError as exc:
+        raise WorldError(exc.message, path=path) from None
 
 
 def make_world(world: str | Path | World, seed: int = 0, *, image_resolution_m: float | None = None) -> World:

@@ -81,6 +81,8 @@ def merge(
     if rule.quality == "true" and truth is None:
         raise ConfigError(f"merge method {method!r} needs --truth")
     check_writable_dir(out.parent if str(out.parent) else ".")
+    if rrd is not None:
+        check_writable_dir(rrd.parent if str(rrd.parent) else ".")
     grids = [load_user_map(p, resolution_m=resolution, max_cells=max_cells) for p in maps]
     poses = read_transforms(transform, [str(p) for p in maps]) if transform is not None else None
     truth_grid = (
@@ -94,7 +96,8 @@ def merge(
     ):
         # The truth of a simulate run is in the world; A's frame sits at map_to_world_A in it.
         truth_pose = run_map_to_world(transform, [str(maps[0])])[0].inverse()
-    names = [str(p) for p in maps]
+    # Unique labels for the JSON, even when one file is given twice.
+    names = [str(p) if [str(q) for q in maps].count(str(p)) == 1 else f"{p}#{k}" for k, p in enumerate(maps)]
     result = merge_maps(
         grids,
         rule.id,
@@ -107,6 +110,7 @@ def merge(
         params=params,
         model=model,
         names=names,
+        max_cells=max_cells,
     )
     if any(result.resampled):
         which = ", ".join(n for n, r in zip(names, result.resampled, strict=True) if r)

@@ -82,21 +82,19 @@ def _rows(index: int, psi: dict[str, float]) -> list[dict]:
 
 def test_store_is_resumable_sorted_and_refuses_duplicates(tmp_path):
     store = ResultStore(tmp_path, {"preset": "smoke"})
-    store.add_trial(_rows(1, {"weighted": 1.0, "naive": 2.0}))
-    store.add_trial(_rows(0, {"naive": 2.5, "weighted": 1.5}))
+    store.add_trial(_rows(1, dict(reversed(ALL.items()))))
+    store.add_trial(_rows(0, ALL))
     again = ResultStore(tmp_path, {"preset": "smoke"})
     assert again.done == {"s/w/0", "s/w/1"}
-    assert [(r["index"], r["method"]) for r in again.rows] == [
-        ("0", "naive"),
-        ("0", "weighted"),
-        ("1", "naive"),
-        ("1", "weighted"),
-    ]
+    assert [(r["index"], r["method"]) for r in again.rows] == [(str(i), m) for i in (0, 1) for m in ALL]
     with pytest.raises(AssertionError, match="twice"):
         again.add_trial(_rows(1, {"naive": 2.0}))
     assert (tmp_path / "trials.csv").read_text().splitlines()[0] == ",".join(COLUMNS)
     with pytest.raises(ConfigError, match="another configuration"):
         ResultStore(tmp_path, {"preset": "quick"})
+
+
+ALL = {m: 1.0 for m in ("naive", "max", "weighted", "reject", "oracle")}
 
 
 def test_summary_statistics(tmp_path):
@@ -120,3 +118,24 @@ def test_bootstrap_and_paired_test_edge_cases():
     assert 2 < lo < 5 < hi < 8
     assert paired_p_value(np.ones(5), np.ones(5)) == 1.0
     assert not math.isnan(paired_p_value(np.arange(6.0), np.arange(6.0) + [0, 0, 1, 0, 2, 1]))
+
+
+def test_damaged_table_is_refused_before_any_work(tmp_path):
+    store = ResultStore(tmp_path, {})
+    store.add_trial(_rows(0, ALL))
+    lines = (tmp_path / "trials.csv").read_text().splitlines()
+    lines[2] = lines[2][: len(lines[2]) // 2]  # a row cut in the middle
+    (tmp_path / "trials.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ConfigError, match="damaged"):
+        ResultStore(tmp_path, {})
+
+
+def test_incomplete_trials_are_dropped_and_rerun(tmp_path):
+    store = ResultStore(tmp_path, {})
+    store.add_trial(_rows(0, ALL))
+    store.add_trial(_rows(1, {"naive": 2.0, "max": 1.0}))  # as if edited by hand
+    with pytest.warns(UserWarning, match="dropping 1 incomplete trials.*s/w/1"):
+        again = ResultStore(tmp_path, {})
+    assert again.done == {"s/w/0"}
+    again.add_trial(_rows(1, ALL))
+    assert len(read_rows(tmp_path / "trials.csv")) == 10

@@ -29,8 +29,8 @@ def test_default_model_ships_and_records_its_data():
 
 @pytest.mark.parametrize(
     "content",
-    [b"", b"not a checkpoint at all", b"PK\x03\x04broken zip"],
-    ids=["empty", "text", "truncated-zip"],
+    [b"", b"not a checkpoint at all", b"PK\x03\x04broken zip", b"junk\n"],
+    ids=["empty", "text", "truncated-zip", "junk-line"],
 )
 def test_corrupt_files(tmp_path, content):
     p = tmp_path / "bad.pt"
@@ -51,6 +51,13 @@ def test_wrong_architecture(tmp_path):
     ckpt = checkpoint_dict(QualityNet())
     ckpt["architecture"] = {**ckpt["architecture"], "conv_filters": [16, 32, 64]}
     with pytest.raises(ModelError, match="another architecture.*conv_filters"):
+        load_model(_save(tmp_path, ckpt))
+
+
+def test_architecture_that_is_not_a_description(tmp_path):
+    ckpt = checkpoint_dict(QualityNet())
+    ckpt["architecture"] = "x"
+    with pytest.raises(ModelError, match="no architecture description"):
         load_model(_save(tmp_path, ckpt))
 
 
