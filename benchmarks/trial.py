@@ -15,6 +15,7 @@ system does, and ``omega`` records it honestly.
 
 from __future__ import annotations
 
+import io
 import time
 from pathlib import Path
 
@@ -23,7 +24,7 @@ import numpy as np
 import quality
 from benchmarks.results import METHODS
 from benchmarks.scenarios import TrialSpec
-from mapping import OccupancyGrid, Pose2, resample_onto
+from mapping import OccupancyGrid, Pose2, atomic_write_bytes, resample_onto
 from merge import AlignmentRefused, estimate_poses, merge_aligned
 from quality.metrics import acceptance_index, picture_distance
 from quality.score import heatmap_rgb
@@ -104,10 +105,6 @@ def run_trial(spec: TrialSpec) -> list[dict]:
 
 def save_snapshot(path: Path, spec: TrialSpec, truth, inputs, reports, merged, rows) -> None:
     """What the recording shows of a trial, as one ``.npz`` (written atomically)."""
-    import io
-
-    from mapping import atomic_write_bytes
-
     arrays = {
         "truth": truth.logodds,
         "resolution_m": np.float64(truth.resolution_m),
