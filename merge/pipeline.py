@@ -155,6 +155,8 @@ def _pose(item, path: Path) -> Pose2:
         got = sorted(item) if isinstance(item, dict) else type(item).__name__
         raise MapFormatError(f'a pose must be {{"x": ..., "y": ..., "yaw": ...}}, got {got}', path=path)
     try:
+        if any(isinstance(item[k], bool | str) for k in ("x", "y", "yaw")):
+            raise TypeError
         vals = [float(item[k]) for k in ("x", "y", "yaw")]
     except (TypeError, ValueError):
         raise MapFormatError(f"pose values must be numbers, got {item!r}", path=path) from None

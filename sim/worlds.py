@@ -498,6 +498,8 @@ def world_from_yaml(path: str | Path) -> World:
                 raise WorldError(f"boxes[{i}] must be a mapping with center and size", path=path)
             _check_keys(box, _BOX_KEYS, f"boxes[{i}]", path)
             (cx, cy), (w, h) = box["center"], box["size"]
+            if not (float(w) > 0 and float(h) > 0):
+                raise WorldError(f"boxes[{i}]: size must be positive, got {box['size']!r}", path=path)
             b.box(float(cx), float(cy), float(w), float(h), float(box.get("yaw", 0.0)))
         for poly in doc.get("polygons") or []:
             b.polygon([[float(x), float(y)] for x, y in poly])

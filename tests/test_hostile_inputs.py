@@ -101,6 +101,26 @@ def test_world_yaml_values(tmp_path, capsys, geometry, match):
         capsys,
     )
     assert code == 2 and match in err and "w.yaml" in err
+    assert not (tmp_path / "out").exists()  # a refused run leaves no empty folder behind
+
+
+def test_transform_values_must_be_numbers(room, tmp_path, capsys):
+    (tmp_path / "t.json").write_text('{"x": true, "y": 0, "yaw": 0}')
+    code, err = run(
+        [
+            "merge",
+            room,
+            room,
+            "--method",
+            "max",
+            "--transform",
+            tmp_path / "t.json",
+            "--out",
+            tmp_path / "o.yaml",
+        ],
+        capsys,
+    )
+    assert code == 2 and "must be numbers" in err and not (tmp_path / "o.yaml").exists()
 
 
 def test_train_on_a_shard_of_the_wrong_fragment_size(tmp_path, capsys):

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from benchmarks.app import JsonOpt, app, emit_json, progress_bar
-from mapping import ConfigError, check_writable_dir
+from mapping import ConfigError, GridmergeError, check_writable_dir
 from sim import LaserConfig, SimConfig, make_world, run_simulation, world_ids, write_run
 
 
@@ -85,26 +85,14 @@ def simulate(
         image_resolution_m=image_resolution,
     )
     # Everything that can be refused is refused before the run: the folders, then the world.
-    check_writable_dir(out)
-    if rrd is not None:
-        check_writable_dir(rrd.parent if str(rrd.parent) else Path("."))
-    make_world(world, world_seed, image_resolution_m=image_resolution)
-    with progress_bar("simulating", 1000) as bar:
-        done = [0]
-
-        def progress(frac: float) -> None:
-            n = int(frac * 1000)
-            if n > done[0]:
-                bar(n - done[0])
-                done[0] = n
-
-        if rrd is None:
-            result = run_simulation(cfg, progress)
-        else:
-            from benchmarks.recording import Recorder, SimRecorder
-
-            with Recorder(rrd, "gridmerge-simulate") as rec:
-                result = run_simulation(cfg, progress, SimRecorder(rec))
+    # A folder made here and still empty when the run is refused is removed again.
+    out_existed = out.exists()
+    try:
+        result = _run(cfg, out, rrd, world, world_seed, image_resolution)
+    except GridmergeError:
+        if not out_existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
     run_path = write_run(result, out)
     summary = {
         "out": str(out),
@@ -128,3 +116,28 @@ def simulate(
         f"{result.timing['wall_s']:.1f} s ({result.timing['real_time_factor']:.0f}x), "
         f"coverage {result.coverage:.0%} -> {out}"
     )
+
+
+def _run(cfg, out: Path, rrd: Path | None, world, world_seed: int, image_resolution):
+    """Check the output folders and the world, then simulate (with a progress bar)."""
+    check_writable_dir(out)
+    if rrd is not None:
+        check_writable_dir(rrd.parent if str(rrd.parent) else Path("."))
+    make_world(world, world_seed, image_resolution_m=image_resolution)
+    with progress_bar("simulating", 1000) as bar:
+        done = [0]
+
+        def progress(frac: float) -> None:
+            n = int(frac * 1000)
+            if n > done[0]:
+                bar(n - done[0])
+                done[0] = n
+
+        if rrd is None:
+            result = run_simulation(cfg, progress)
+        else:
+            from benchmarks.recording import Recorder, SimRecorder
+
+            with Recorder(rrd, "gridmerge-simulate") as rec:
+                result = run_simulation(cfg, progress, SimRecorder(rec))
+    return result
