@@ -29,6 +29,7 @@ def _rooms(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def psi_scipy(t: OccupancyGrid, m: OccupancyGrid) -> float:
+    """ψ with scipy's chamfer taxicab transform: the independent reference (also used by tests)."""
     total = 0.0
     for c in ("occupied", "free"):
         a, b = getattr(t, c), getattr(m, c)

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.ndimage import distance_transform_cdt
 
 from benchmarks.app import main
+from benchmarks.perf.psi import psi_scipy
 from mapping import OccupancyGrid, write_map
 from mapping.io import encode_pgm
 from tests.conftest import load_real
@@ -57,11 +57,7 @@ def test_metric_against_shifted_copy_matches_independent_computation(real_maps_d
     got = json.loads(
         run_ok(["metric", str(real_maps_dir / NAV2), str(tmp_path / "shifted.yaml"), "--json"], capsys)
     )
-    expected = 0.0
-    for c in ("occupied", "free"):
-        a, b = getattr(truth, c), getattr(shifted, c)
-        expected += distance_transform_cdt(~b, metric="taxicab")[a].mean()
-        expected += distance_transform_cdt(~a, metric="taxicab")[b].mean()
+    expected = psi_scipy(truth, shifted)  # an independent L1 distance transform
     assert got["psi_cells"] == pytest.approx(expected, rel=1e-6)
     assert got["psi_cells"] > 1.0 and not got["resampled"]
 

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from scipy.ndimage import distance_transform_cdt
 
+from benchmarks.perf.psi import psi_scipy
 from mapping import GridMismatchError, OccupancyGrid
 from quality.metrics import acceptance_index, picture_distance
 
@@ -76,16 +76,6 @@ def test_properties(a, data):
     assert picture_distance(ga, ga).psi_cells == 0
 
 
-def _psi_scipy(t: OccupancyGrid, m: OccupancyGrid) -> float:
-    """ψ with scipy's chamfer taxicab transform: an independent implementation."""
-    total = 0.0
-    for c in ("occupied", "free"):
-        a, b = getattr(t, c), getattr(m, c)
-        total += distance_transform_cdt(~b, metric="taxicab")[a].mean()
-        total += distance_transform_cdt(~a, metric="taxicab")[b].mean()
-    return total
-
-
 @given(
     arrays(np.int8, st.tuples(st.integers(2, 12), st.integers(2, 12)), elements=st.sampled_from([0, 100])),
     st.data(),
@@ -94,7 +84,7 @@ def test_matches_independent_distance_transform(a, data):
     b = data.draw(arrays(np.int8, a.shape, elements=st.sampled_from([0, 100])))
     a[0, 0], b[0, 0], a[-1, -1], b[-1, -1] = 0, 0, 100, 100  # both classes present in both maps
     ga, gb = OccupancyGrid.from_trinary(a, 0.05), OccupancyGrid.from_trinary(b, 0.05)
-    assert picture_distance(ga, gb).psi_cells == pytest.approx(_psi_scipy(ga, gb))
+    assert picture_distance(ga, gb).psi_cells == pytest.approx(psi_scipy(ga, gb))
 
 
 def test_acceptance_index_is_one_for_identical_maps():
