@@ -52,7 +52,7 @@ from mapping import (
 from mapping.io import UNKNOWN_PIXEL, grid_to_pixels
 from quality.dataset import DATASET_FORMAT, DATASET_VERSION, SPLITS, write_shard
 from quality.fragments import qualifying_windows, random_positions, to_model_resolution
-from quality.labels import MAX_SHIFT_CELLS, LabelConfig, label_fragments
+from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG, LabelConfig, label_fragments
 
 #: Seeds (world and simulation) from here on are reserved for evaluation.
 EVAL_SEED_MIN = 1_000_000
@@ -84,6 +84,7 @@ class FragmentsConfig:
     balance: bool = False
     source: str = "sim"
     max_shift_cells: int = MAX_SHIFT_CELLS
+    max_turn_deg: float = MAX_TURN_DEG
 
     def __post_init__(self) -> None:
         if self.maps < 3:
@@ -94,12 +95,12 @@ class FragmentsConfig:
             )
         if self.per_map < 1 or self.robots < 1 or not self.duration_s > 0:
             raise ConfigError("per_map and robots must be >= 1 and duration_s > 0")
-        if not 0 <= self.max_shift_cells <= 8:
-            raise ConfigError(
-                f"max_shift_cells must be in 0..8, got max_shift_cells={self.max_shift_cells!r}"
-            )
+        self.label_config()  # refuses a label search out of range
         if self.source not in SOURCES:
             raise ConfigError(f"source must be one of {SOURCES}, got source={self.source!r}")
+
+    def label_config(self) -> LabelConfig:
+        return LabelConfig(max_shift_cells=self.max_shift_cells, max_turn_deg=self.max_turn_deg)
 
 
 @dataclass(frozen=True)
@@ -336,7 +337,7 @@ def generate(
     check_executor(executor, address)
     out_dir = check_writable_dir(out_dir)
     jobs = plan_jobs(config, world_ids())
-    label_config = LabelConfig(max_shift_cells=config.max_shift_cells)
+    label_config = config.label_config()
     order = {id(job): k for k, job in enumerate(jobs)}
     results: list = [None] * len(jobs)
     work = partial(label_job, label_config=label_config)

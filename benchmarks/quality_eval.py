@@ -6,8 +6,9 @@ and never used for training) over every world id and the noise levels 0, 0.1,
 ..., 1, then reports:
 
 1. fragment accuracy of the model against the auto-labels on those maps,
-   overall and per noise level, and against labels made *without* the local
-   shift search (the effect of that choice);
+   overall and per noise level (with the balanced accuracy, the mean of the
+   two classes' recalls, since the classes are not even), and against labels
+   made *without* the local alignment search (the effect of that choice);
 2. the Spearman correlation between the map score and ψ against the truth
    (masked to what the map observed, as the labels are; the unmasked figure too);
 3. the same correlation for each no-reference baseline (:mod:`quality.baselines`);
@@ -45,6 +46,8 @@ from quality.fragments import to_model_resolution
 from quality.metrics import l1_distance_to
 
 NOISE_LEVELS = tuple(round(0.1 * i, 1) for i in range(11))
+#: Labels without the local alignment search, to show what the search changes.
+NO_SEARCH = LabelConfig(max_shift_cells=0, max_turn_deg=0.0)
 REAL_MAPS = Path(
     os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[1].parent / "shared" / "real_maps")
 )
@@ -83,7 +86,7 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
     report = score(grid, model=model)
     g, t = to_model_resolution(grid, model.resolution_m), to_model_resolution(truth, model.resolution_m)
     lab = label_fragments(g, t, report.positions)
-    lab_no_shift = label_fragments(g, t, report.positions, LabelConfig(max_shift_cells=0))
+    lab_no_search = label_fragments(g, t, report.positions, NO_SEARCH)
     pred = report.fragment_good >= 0.5
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
     return {
@@ -93,10 +96,19 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
         "psi_unmasked_cells": picture_distance(truth, grid).psi_cells,
         "baselines": {name: fn(grid) for name, fn in BASELINES.items()},
         "correct": int((pred == lab.good).sum()),
-        "correct_no_shift": int((pred == lab_no_shift.good).sum()),
+        "correct_good": int((pred & lab.good).sum()),
+        "correct_no_search": int((pred == lab_no_search.good).sum()),
         "good_labels": int(lab.good.sum()),
-        "good_labels_no_shift": int(lab_no_shift.good.sum()),
+        "good_labels_no_search": int(lab_no_search.good.sum()),
     }
+
+
+def balanced_accuracy(rows: list[dict]) -> float:
+    """Mean of the recall of good and of poor fragments over all held-out maps."""
+    good = sum(r["good_labels"] for r in rows)
+    poor = sum(r["fragments"] for r in rows) - good
+    correct_poor = sum(r["correct"] - r["correct_good"] for r in rows)
+    return 0.5 * (sum(r["correct_good"] for r in rows) / max(good, 1) + correct_poor / max(poor, 1))
 
 
 def spearman(x, y) -> float:
@@ -157,16 +169,17 @@ def markdown(summary: dict) -> str:
         "",
         "| labels | fragments | accuracy |",
         "|---|---|---|",
-        f"| with local shift search (training labels) | {s['fragments']} | {s['fragment_accuracy']:.3f} |",
-        f"| without shift search | {s['fragments']} | {s['fragment_accuracy_no_shift']:.3f} |",
+        f"| with the local alignment search (training labels) | {s['fragments']} "
+        f"| {s['fragment_accuracy']:.3f} (balanced {s['balanced_accuracy']:.3f}) |",
+        f"| without the search | {s['fragments']} | {s['fragment_accuracy_no_search']:.3f} |",
         "",
-        "| noise level | fragments | accuracy | good labels | good labels without shift search |",
+        "| noise level | fragments | accuracy | good labels | good labels without the search |",
         "|---|---|---|---|---|",
     ]
     for lv, d in s["per_noise_level"].items():
         lines.append(
             f"| {lv} | {d['fragments']} | {d['accuracy']:.3f} | {d['good_share']:.3f} "
-            f"| {d['good_share_no_shift']:.3f} |"
+            f"| {d['good_share_no_search']:.3f} |"
         )
     lines += [
         "",
@@ -218,7 +231,7 @@ def main(argv: list[str] | None = None) -> None:
             "fragments": f,
             "accuracy": sum(r["correct"] for r in sel) / max(f, 1),
             "good_share": sum(r["good_labels"] for r in sel) / max(f, 1),
-            "good_share_no_shift": sum(r["good_labels_no_shift"] for r in sel) / max(f, 1),
+            "good_share_no_search": sum(r["good_labels_no_search"] for r in sel) / max(f, 1),
         }
     psi = [r["psi_cells"] for r in scored]
     psi_u = [r["psi_unmasked_cells"] for r in scored]
@@ -252,7 +265,8 @@ def main(argv: list[str] | None = None) -> None:
         "worlds": sorted({r["world"] for r in rows}),
         "fragments": n_frag,
         "fragment_accuracy": sum(r["correct"] for r in rows) / max(n_frag, 1),
-        "fragment_accuracy_no_shift": sum(r["correct_no_shift"] for r in rows) / max(n_frag, 1),
+        "balanced_accuracy": balanced_accuracy(rows),
+        "fragment_accuracy_no_search": sum(r["correct_no_search"] for r in rows) / max(n_frag, 1),
         "per_noise_level": per_level,
         "spearman": corr,
         "cnn_beats_every_baseline": all(

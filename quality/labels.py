@@ -1,46 +1,55 @@
 """Auto-labels from the truth: a local picture distance per fragment, and a good/poor label.
 
 The seed labelled fragments by hand; here the label comes from the true map,
-as the seed's future work proposes. For a fragment window w of a map m and its
-world-aligned truth t, the local quality figure is ψ restricted to the window
-(DESIGN.md's ψ, four directed class terms), minimised over small shifts δ of
-the truth:
+as the seed's future work proposes. For a fragment window w of a map m, its
+world-aligned truth t and a small rigid motion T of the window (a shift δ,
+then a turn θ about the window's centre c), the local quality figure is ψ
+restricted to the window (DESIGN.md's ψ, four directed class terms),
+minimised over the motions:
 
-    ψ_loc(w) = min_δ Σ_c [ mean_{p ∈ w, m_c(p)} D(t_c)(p + δ)
-                         + mean_{p ∈ w, t_c(p + δ), near_m(p)} D(m_c)(p) ]
+    ψ_loc(w) = min_{θ, δ} Σ_c [ mean_{p ∈ w, m_c(p)} D(t_c)(T p)
+                              + mean_{p ∈ w, t_c(T p), near_m(p)} D(m_c)(p) ]
+    T p = c + R_θ (p + δ - c),   sampled at the nearest cell
 
 * ``c`` runs over {occupied, free}; ``D(x)`` is the L1 distance (cells) to
-  the nearest cell of ``x`` anywhere in the map (not only in the window, so a
+  the nearest cell of ``x`` anywhere in its map (not only in the window, so a
   wall just outside the window is found), capped at the fragment size so that
-  one wild cell cannot dominate; a term with no cells is 0.
+  one wild cell cannot dominate; a term with no cells is 0. Outside the truth,
+  ``t_c`` is empty and ``D`` is the cap.
 * ``near_m(p)``: the truth is only asked about cells within
   :data:`TRUTH_REACH_CELLS` of a cell the map knows. A hole in an observed wall
   is penalised, unexplored space beyond the map's frontier is not: a fragment
   cannot show what was never seen, and coverage is not local quality.
-* ``δ`` ranges over ``[-S, S]^2`` with ``S =`` :data:`MAX_SHIFT_CELLS`. Global
-  drift moves a locally perfect fragment a few cells off its truth; without the
-  search such a fragment would be "poor" although it looks exactly like a good
-  one. The search makes labels measure local consistency (noise, doubled or
-  blurred walls, holes, speckle) instead. ``max_shift_cells=0`` turns it off.
+* ``δ`` ranges over ``[-S, S]^2`` with ``S =`` :data:`MAX_SHIFT_CELLS`, ``θ``
+  over ``-Θ..Θ`` in steps of :data:`TURN_STEP_DEG` with ``Θ =``
+  :data:`MAX_TURN_DEG`. Odometry drift moves and turns a locally perfect
+  fragment off its truth; without the search such a fragment would be "poor"
+  although it looks exactly like a good one. The search makes labels measure
+  local consistency (noise, doubled or blurred walls, holes, speckle) instead.
+  ``max_shift_cells=0, max_turn_deg=0`` turns it off.
 
-A fragment is *good* when ``ψ_loc <=`` :data:`GOOD_PSI_CELLS`. The window w is the
-central 26 x 26 of the 32 x 32 fragment, the cells QualityNet sees (its
+A fragment is *good* when ``ψ_loc <=`` :data:`GOOD_PSI_CELLS`. The window w is
+the central 26 x 26 of the 32 x 32 fragment, the cells QualityNet sees (its
 receptive field; see :mod:`quality.net`): a label must judge what the network
-can see. The threshold is
-calibrated on noise-free simulated maps (at least 95 % of their fragments must
-be good); ``docs/quality.md`` gives the calibration and the share of good
-labels per noise level. Every window's ψ_loc comes from box sums of
-distance-transform products, so labelling costs O((2S+1)^2 H W), with no
-per-fragment loop.
+can see. The threshold is calibrated on noise-free simulated maps (at least
+95 % of their fragments must be good); ``docs/quality.md`` gives the
+calibration, the search's effect and the share of good labels per noise level.
+
+All fragments are labelled at once: for each turn, one gather samples the truth
+under every fragment's turned window, and FFT correlations with the map's
+windows give every shift's sums together (``O(N · turns · P² log P)`` for N
+fragments and ``P = view + 2S``), with no per-fragment loop.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import fft as sfft
 
-from mapping import GridMismatchError, OccupancyGrid
+from mapping import ConfigError, GridMismatchError, OccupancyGrid
 from quality.fragments import (
     EVAL_STEP,
     FRAGMENT_CELLS,
@@ -48,7 +57,6 @@ from quality.fragments import (
     RECEPTIVE_CELLS,
     VIEW_OFFSET,
     FragmentFilter,
-    box_sums,
     extract,
     lattice_positions,
     qualifying_windows,
@@ -58,12 +66,18 @@ from quality.fragments import (
 )
 from quality.metrics import CLASSES, l1_distance_to
 
-#: Largest shift (cells, each axis) of the truth searched when labelling.
+#: Largest shift (cells, each axis) of a window searched when labelling.
 MAX_SHIFT_CELLS = 2
+#: Largest turn (degrees, either way) of a window about its centre searched when labelling.
+MAX_TURN_DEG = 0.0
+#: Step of the turn search (degrees): a window's corners move about one cell per step.
+TURN_STEP_DEG = 3.0
 #: Truth cells farther than this (L1, cells) from every known map cell are not asked about.
 TRUTH_REACH_CELLS = 2
 #: A fragment is good when its local ψ (cells) is at most this (calibration: docs/quality.md).
 GOOD_PSI_CELLS = 1.5
+#: Fragments labelled together (bounds memory: about 1 MB per fragment at S = 12, 11 turns).
+_CHUNK = 256
 
 
 @dataclass(frozen=True)
@@ -71,11 +85,34 @@ class LabelConfig:
     """How fragments are labelled; the defaults are the project's documented choice."""
 
     max_shift_cells: int = MAX_SHIFT_CELLS
+    max_turn_deg: float = MAX_TURN_DEG
+    turn_step_deg: float = TURN_STEP_DEG
     truth_reach_cells: int = TRUTH_REACH_CELLS
     good_psi_cells: float = GOOD_PSI_CELLS
     size: int = FRAGMENT_CELLS
     view_cells: int = RECEPTIVE_CELLS
     view_offset: int = VIEW_OFFSET
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.view_offset and self.view_offset + self.view_cells <= self.size):
+            raise ConfigError(
+                f"the view (offset {self.view_offset!r}, {self.view_cells!r} cells) must lie inside "
+                f"the {self.size!r}-cell fragment"
+            )
+        if not 0 <= self.max_shift_cells <= self.size:
+            raise ConfigError(
+                f"max_shift_cells must be in 0..{self.size}, got max_shift_cells={self.max_shift_cells!r}"
+            )
+        if not (0 <= self.max_turn_deg <= 45 and self.turn_step_deg > 0):
+            raise ConfigError(
+                f"max_turn_deg must be in [0, 45] and turn_step_deg > 0, got "
+                f"max_turn_deg={self.max_turn_deg!r}, turn_step_deg={self.turn_step_deg!r}"
+            )
+
+    def turns_rad(self) -> np.ndarray:
+        """The turns searched, symmetric about 0 (0 always included)."""
+        k = math.floor(self.max_turn_deg / self.turn_step_deg + 1e-9)
+        return np.deg2rad(np.arange(-k, k + 1) * self.turn_step_deg)
 
 
 @dataclass(frozen=True)
@@ -98,14 +135,40 @@ class LabelledFragments:
         return int(self.good.shape[0])
 
 
-def _shifted(a: np.ndarray, dr: int, dc: int, fill) -> np.ndarray:
-    """``out[p] = a[p + (dr, dc)]``, with ``fill`` where that falls outside ``a``."""
-    h, w = a.shape
-    k = max(abs(dr), abs(dc))
-    if k == 0:
-        return a
-    padded = np.pad(a, k, constant_values=fill)
-    return padded[k + dr : k + dr + h, k + dc : k + dc + w]
+def _turned_offsets(theta_rad: float, view: int, shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets from a window's first cell of the cells under its search patch turned by θ.
+
+    Patch cell (y, x) is window cell (y - shift, x - shift); turned about the
+    window's centre and rounded to the nearest cell. The centre's fractional
+    part is the same for every window, so one pattern serves all of them.
+    At θ = 0 the pattern is the patch itself.
+    """
+    half = (view - 1) / 2.0
+    d = np.arange(view + 2 * shift, dtype=np.float64) - shift - half
+    dr, dc = np.meshgrid(d, d, indexing="ij")
+    cos, sin = math.cos(theta_rad), math.sin(theta_rad)
+    rows = np.floor(half + cos * dr - sin * dc + 0.5).astype(np.int64)
+    cols = np.floor(half + sin * dr + cos * dc + 0.5).astype(np.int64)
+    return rows, cols
+
+
+class _Correlator:
+    """``out[n, i, j] = Σ_yx template[n, y, x] · patch[n, y + i, x + j]`` for every shift, by FFT.
+
+    Templates are transformed once and correlated with many patches of side
+    ``side``; the circular correlation has no wrap-around on the ``side -
+    view + 1`` shifts kept.
+    """
+
+    def __init__(self, side: int, shifts: int) -> None:
+        self.side, self.shifts = side, shifts
+
+    def spectrum(self, a: np.ndarray) -> np.ndarray:
+        return sfft.rfft2(a, s=(self.side, self.side), axes=(-2, -1))
+
+    def __call__(self, patch_spectrum: np.ndarray, template_spectrum: np.ndarray) -> np.ndarray:
+        full = sfft.irfft2(patch_spectrum * template_spectrum.conj(), s=(self.side, self.side), axes=(-2, -1))
+        return full[:, : self.shifts, : self.shifts]
 
 
 def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
@@ -113,17 +176,19 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
 
 
 def local_psi(
-    grid: OccupancyGrid, grid_true: OccupancyGrid, config: LabelConfig = LabelConfig()
+    grid: OccupancyGrid,
+    grid_true: OccupancyGrid,
+    positions: np.ndarray,
+    config: LabelConfig = LabelConfig(),
 ) -> np.ndarray:
-    """ψ_loc (cells) of every ``view x view`` window, as ``(H - view + 1, W - view + 1)`` float32.
+    """ψ_loc (cells) of the fragments whose first cells are ``positions``, as ``(N,)`` float32.
 
-    Index ``[r, c]`` is the window whose first cell is (r, c); a fragment at
-    (r, c) is judged by the window at (r + view_offset, c + view_offset).
-
-    See the module docstring for the definition. Both grids must share one grid.
+    A fragment at (r, c) is judged by its view window, first cell
+    (r + view_offset, c + view_offset). See the module docstring for the
+    definition. Both grids must share one grid; fragments must lie inside it.
 
     >>> t = OccupancyGrid.from_trinary(np.where(np.arange(40)[None, :] % 10 == 0, 100, 0).repeat(40, 0), 0.05)
-    >>> float(local_psi(t, t).max())
+    >>> float(local_psi(t, t, np.array([[0, 0], [8, 8]])).max())
     0.0
     """
     if grid.shape != grid_true.shape or not np.isclose(grid.resolution_m, grid_true.resolution_m):
@@ -131,26 +196,48 @@ def local_psi(
             f"map {grid.shape} at {grid.resolution_m} m and truth {grid_true.shape} at "
             f"{grid_true.resolution_m} m must share one grid (resample the map onto the truth's grid)"
         )
-    size, cap = config.view_cells, float(config.size)
+    pos = np.asarray(positions, np.int64).reshape(-1, 2)
+    h, w = grid.shape
+    if len(pos) and (pos.min() < 0 or (pos + config.size > (h, w)).any()):
+        raise ValueError(f"fragment positions must lie inside the {h} x {w} grid")
+    view, shift, cap = config.view_cells, config.max_shift_cells, float(config.size)
+    first = pos + config.view_offset
     near = l1_distance_to(grid.known) <= config.truth_reach_cells
-    map_masks = {c: getattr(grid, c) for c in CLASSES}
-    true_masks = {c: getattr(grid_true, c) for c in CLASSES}
-    # Distances are computed once and shifted: D(t_c)(p + δ) is a shifted D(t_c).
-    d_true = {c: np.minimum(l1_distance_to(true_masks[c]), cap) for c in CLASSES}
-    d_map = {c: np.minimum(l1_distance_to(map_masks[c]), cap) for c in CLASSES}
-    n_map = {c: box_sums(map_masks[c], size) for c in CLASSES}
-    best = None
-    s = config.max_shift_cells
-    for dr in range(-s, s + 1):
-        for dc in range(-s, s + 1):
+    # Map-side windows do not move: the templates of the correlations.
+    templates = []
+    for c in CLASSES:
+        mask = getattr(grid, c)
+        d_map = np.minimum(l1_distance_to(mask), cap)
+        templates += [mask.astype(np.float64), near * d_map]
+    templates.append(near.astype(np.float64))
+    # Truth side, padded so that every turned patch stays inside: classes, then capped distances.
+    pad = 2 * (view + 2 * shift)
+    truth = np.stack(
+        [np.pad(getattr(grid_true, c).astype(np.float64), pad) for c in CLASSES]
+        + [
+            np.pad(np.minimum(l1_distance_to(getattr(grid_true, c)), cap), pad, constant_values=cap)
+            for c in CLASSES
+        ]
+    )
+    patterns = [_turned_offsets(t, view, shift) for t in config.turns_rad()]
+    corr = _Correlator(view + 2 * shift, 2 * shift + 1)
+    out = np.empty(len(pos), np.float32)
+    for s in range(0, len(pos), _CHUNK):
+        f = first[s : s + _CHUNK]
+        win = [extract(a, f, view).astype(np.float64) for a in templates]
+        counts = [win[i].sum((1, 2))[:, None, None] for i in (0, 2)]
+        m_occ, near_d_occ, m_free, near_d_free, near_win = (corr.spectrum(a) for a in win)
+        best = np.full(len(f), np.inf)
+        for rows, cols in patterns:
+            q = corr.spectrum(truth[:, f[:, 0, None, None] + rows + pad, f[:, 1, None, None] + cols + pad])
             psi = 0.0
-            for c in CLASSES:
-                m_to_t = box_sums(map_masks[c] * _shifted(d_true[c], dr, dc, cap), size)
-                t_c = _shifted(true_masks[c], dr, dc, False) & near
-                t_to_m = box_sums(t_c * d_map[c], size)
-                psi = psi + _ratio(m_to_t, n_map[c]) + _ratio(t_to_m, box_sums(t_c, size))
-            best = psi if best is None else np.minimum(best, psi)
-    return best.astype(np.float32)
+            for k, (m_k, near_d_k) in enumerate(((m_occ, near_d_occ), (m_free, near_d_free))):
+                psi = psi + _ratio(corr(q[2 + k], m_k), counts[k])
+                psi = psi + _ratio(corr(q[k], near_d_k), corr(q[k], near_win))
+            best = np.minimum(best, psi.min(axis=(1, 2)))
+        # FFT sums are exact to ~1e-12; rounding makes an exact match read exactly 0 (ψ >= 0).
+        out[s : s + _CHUNK] = np.abs(np.round(best, 6))
+    return out
 
 
 def label_fragments(
@@ -171,9 +258,7 @@ def label_fragments(
     (2, [True, True], (2, 32, 32))
     """
     pos = np.asarray(positions, np.int64).reshape(-1, 2)
-    psi_all = local_psi(grid, grid_true, config)
-    o = config.view_offset
-    psi = psi_all[pos[:, 0] + o, pos[:, 1] + o] if len(pos) else np.zeros(0, np.float32)
+    psi = local_psi(grid, grid_true, pos, config)
     return LabelledFragments(
         map=extract(grid.prob, pos, config.size),
         truth=extract(grid_true.prob, pos, config.size),

@@ -30,8 +30,20 @@ def fragments(
         str, typer.Option("--source", help="'sim' (simulate) or 'synthetic' (corrupt true maps; fast).")
     ] = "sim",
     max_shift: Annotated[
-        int, typer.Option("--max-shift", min=0, max=8, help="Label shift search (cells; 0: off).")
-    ] = 2,
+        int | None,
+        typer.Option(
+            "--max-shift", min=0, max=32, help="Label shift search, each way (cells; 0: off; default: docs)."
+        ),
+    ] = None,
+    max_turn: Annotated[
+        float | None,
+        typer.Option(
+            "--max-turn",
+            min=0.0,
+            max=45.0,
+            help="Label turn search, each way (degrees; 0: off; default: docs).",
+        ),
+    ] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Simulate maps across worlds and noise levels, auto-label their fragments, write shards.
@@ -40,6 +52,7 @@ def fragments(
     for evaluation. Writes OUT/{train,val,test}-NNN.npz and OUT/manifest.json.
     """
     from benchmarks.datasets import FragmentsConfig, generate, plan_jobs
+    from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG
     from sim.worlds import world_ids
 
     config = FragmentsConfig(
@@ -51,7 +64,8 @@ def fragments(
         worlds=tuple(world or ()),
         balance=balance,
         source=source,
-        max_shift_cells=max_shift,
+        max_shift_cells=MAX_SHIFT_CELLS if max_shift is None else max_shift,
+        max_turn_deg=MAX_TURN_DEG if max_turn is None else max_turn,
     )
     unknown = sorted(set(config.worlds) - set(world_ids()))
     if unknown:

@@ -1,0 +1,29 @@
+"""The evaluation report end to end, on short held-out runs (the figures themselves are in docs/quality.md)."""
+
+import json
+
+import pytest
+
+from benchmarks import quality_eval
+
+
+@pytest.mark.slow
+def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "no-real-maps")  # real maps: tested in test_score
+    quality_eval.main(["--out", str(tmp_path), "--runs-per-level", "1", "--duration", "4", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert summary["maps"] == len(report["held_out"]) == 4 * len(quality_eval.NOISE_LEVELS)
+    assert all(r["world_seed"] >= quality_eval.EVAL_SEED_MIN for r in report["held_out"])
+    n = sum(r["fragments"] for r in report["held_out"])
+    assert summary["fragments"] == n > 0
+    assert 0.0 <= summary["balanced_accuracy"] <= 1.0 and 0.0 <= summary["fragment_accuracy"] <= 1.0
+    correct = sum(r["correct"] for r in report["held_out"])
+    assert summary["fragment_accuracy"] == pytest.approx(correct / n)
+    assert set(summary["spearman"]) == {"CNN score", *quality_eval.BASELINES}
+    assert -1.0 <= summary["spearman"]["CNN score"]["psi"] <= 1.0
+    # Noise-free maps get better labels than the noisiest ones.
+    share = {lv: d["good_share"] for lv, d in summary["per_noise_level"].items()}
+    assert share["0.0"] > share["1.0"]
+    assert (tmp_path / "report.md").read_text().startswith("# Map quality without the truth")
+    assert (tmp_path / "score_vs_psi.png").read_bytes()[:4] == b"\x89PNG"
