@@ -254,16 +254,35 @@ def _simulate(job: MapJob) -> tuple[OccupancyGrid, list[tuple[OccupancyGrid, flo
     return result.truth, [(r.map_world, float(r.noise_level)) for r in result.robots]
 
 
-def label_job(job: MapJob, label_config: LabelConfig = DEFAULT_LABELS) -> list[dict]:
-    """Simulate one job, randomise each robot's map, and label ``per_map`` random fragments of each."""
+@dataclass(frozen=True)
+class RobotMap:
+    """One robot's randomised map and its truth on one grid at the model resolution, and fragments."""
+
+    grid: OccupancyGrid
+    truth: OccupancyGrid
+    positions: np.ndarray
+    noise_level: float
+    randomisation: dict
+
+
+def robot_maps(job: MapJob) -> list[RobotMap]:
+    """Simulate one job, randomise each robot's map and draw ``per_map`` random qualifying fragments."""
     truth, maps = _simulate(job)
     out = []
-    for k, ((grid, level), dr) in enumerate(zip(maps, job.randomisation, strict=True)):
+    for (grid, level), dr in zip(maps, job.randomisation, strict=True):
         grid = as_published(grid, trinary=dr["trinary"], unknown_grey=dr["unknown_grey"])
         g, t = rotate_pair(grid, truth, dr["yaw_rad"])
         g, t = to_model_resolution(g), to_model_resolution(t)
         pos = random_positions(qualifying_windows(g), job.per_map, np.random.default_rng(dr["seed"]))
-        lab = label_fragments(g, t, pos, label_config)
+        out.append(RobotMap(g, t, pos, level, dr))
+    return out
+
+
+def label_job(job: MapJob, label_config: LabelConfig = DEFAULT_LABELS) -> list[dict]:
+    """Simulate one job, randomise each robot's map, and label ``per_map`` random fragments of each."""
+    out = []
+    for k, rm in enumerate(robot_maps(job)):
+        lab = label_fragments(rm.grid, rm.truth, rm.positions, label_config)
         out.append(
             {
                 "record": {
@@ -272,12 +291,12 @@ def label_job(job: MapJob, label_config: LabelConfig = DEFAULT_LABELS) -> list[d
                     "world_seed": job.world_seed,
                     "sim_seed": job.sim_seed,
                     "robot": k,
-                    "noise_level": level,
+                    "noise_level": rm.noise_level,
                     "resolution_m": job.resolution_m,
                     "beams": job.beams,
                     "range_max_m": job.range_max_m,
                     "source": job.source,
-                    **{key: dr[key] for key in ("trinary", "unknown_grey", "yaw_rad")},
+                    **{key: rm.randomisation[key] for key in ("trinary", "unknown_grey", "yaw_rad")},
                     "fragments": len(lab),
                     "good": int(lab.good.sum()),
                 },
@@ -285,7 +304,7 @@ def label_job(job: MapJob, label_config: LabelConfig = DEFAULT_LABELS) -> list[d
                 "truth": lab.truth.astype(np.float16),
                 "psi_local": lab.psi_local,
                 "good": lab.good.astype(np.uint8),
-                "noise_level": np.full(len(lab), level, np.float32),
+                "noise_level": np.full(len(lab), rm.noise_level, np.float32),
             }
         )
     return out

@@ -48,6 +48,15 @@ ARCHITECTURE = {
 TILE_OUTPUTS = 96
 
 
+def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
+    """PyTorch's default initialisation of ``module``'s convolutions and linear layers, from ``generator``."""
+    for layer in module.modules():
+        if isinstance(layer, nn.Conv2d | nn.Linear):
+            nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
+            bound = 1.0 / math.sqrt(layer.weight[0].numel())
+            nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
+
+
 class QualityNet(nn.Module):
     """The seed's CNN: three conv/ReLU/max-pool blocks, FC 50 + ReLU + dropout 0.4, two outputs.
 
@@ -96,11 +105,7 @@ class QualityNet(nn.Module):
 
     def reset_parameters(self, generator: torch.Generator) -> None:
         """PyTorch's default initialisation, drawn from ``generator`` instead of the global RNG."""
-        for layer in self.modules():
-            if isinstance(layer, nn.Conv2d | nn.Linear):
-                nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
-                bound = 1.0 / math.sqrt(layer.weight[0].numel())
-                nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
+        init_parameters(self, generator)
 
     def forward(self, x: torch.Tensor, *, generator: torch.Generator | None = None) -> torch.Tensor:
         """Logits ``(N, 2)`` for fragments ``(N, 1, 32, 32)`` encoded as ``2 p - 1``.

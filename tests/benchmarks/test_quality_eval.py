@@ -1,4 +1,4 @@
-"""The evaluation report end to end, on short held-out runs (the figures themselves are in docs/quality.md)."""
+"""The evaluation report end to end, on short held-out runs (its figures are in docs/quality.md)."""
 
 import json
 
@@ -9,7 +9,7 @@ from benchmarks import quality_eval
 
 @pytest.mark.slow
 def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "no-real-maps")  # real maps: tested in test_score
+    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "none")  # real maps: tests/quality/test_score
     quality_eval.main(["--out", str(tmp_path), "--runs-per-level", "1", "--duration", "4", "--json"])
     summary = json.loads(capsys.readouterr().out)
     report = json.loads((tmp_path / "report.json").read_text())

@@ -1,0 +1,32 @@
+"""The label study end to end on a tiny set (its figures are in docs/quality.md)."""
+
+import json
+
+import pytest
+
+from benchmarks import label_study
+from mapping import ConfigError
+
+
+def test_variants_parse_and_bad_ones_are_refused():
+    cfg = label_study.parse_variant("4:15")
+    assert (cfg.max_shift_cells, cfg.max_turn_deg) == (4, 15.0)
+    for bad in ("4", "a:b", "4:90", "-1:0"):
+        with pytest.raises(ConfigError):
+            label_study.parse_variant(bad)
+
+
+@pytest.mark.slow
+def test_study_on_a_tiny_set(tmp_path, capsys):
+    args = ["--out", str(tmp_path), "--maps", "4", "--per-map", "40", "--epochs", "1", "--workers", "1"]
+    args += ["--runs-per-level", "1", "--duration", "4", "--variant", "0:0", "--variant", "2:9", "--json"]
+    label_study.main(args)
+    summary = json.loads(capsys.readouterr().out)
+    assert summary == json.loads((tmp_path / "label_study.json").read_text())
+    none, searched = summary["variants"]
+    # A wider alignment search can only lower ψ_loc, so it never makes fewer labels good.
+    assert searched["good_share"] >= none["good_share"]
+    for row in summary["variants"]:
+        assert 0.0 <= row["accuracy"] <= 1.0 and row["held_out_fragments"] > 0
+        assert -1.0 <= row["spearman_label_share"] <= 1.0
+    assert "| 2 : 9 |" in (tmp_path / "label_study.md").read_text()
