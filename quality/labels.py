@@ -76,7 +76,7 @@ TURN_STEP_DEG = 3.0
 TRUTH_REACH_CELLS = 2
 #: A fragment is good when its local ψ (cells) is at most this (calibration: docs/quality.md).
 GOOD_PSI_CELLS = 1.5
-#: Fragments labelled together (bounds memory: about 1 MB per fragment at S = 12, 11 turns).
+#: Fragments labelled together (bounds memory: about 0.3 MB per fragment with the default search).
 _CHUNK = 256
 
 
@@ -210,12 +210,17 @@ def local_psi(
         d_map = np.minimum(l1_distance_to(mask), cap)
         templates += [mask.astype(np.float64), near * d_map]
     templates.append(near.astype(np.float64))
-    # Truth side, padded so that every turned patch stays inside: classes, then capped distances.
+    # Truth side, padded so that every turned patch stays inside: classes, then capped distances
+    # (float32 to halve the memory of big maps; exact, as distances are integers).
     pad = 2 * (view + 2 * shift)
     truth = np.stack(
-        [np.pad(getattr(grid_true, c).astype(np.float64), pad) for c in CLASSES]
+        [np.pad(getattr(grid_true, c).astype(np.float32), pad) for c in CLASSES]
         + [
-            np.pad(np.minimum(l1_distance_to(getattr(grid_true, c)), cap), pad, constant_values=cap)
+            np.pad(
+                np.minimum(l1_distance_to(getattr(grid_true, c)), cap).astype(np.float32),
+                pad,
+                constant_values=cap,
+            )
             for c in CLASSES
         ]
     )
@@ -229,7 +234,8 @@ def local_psi(
         m_occ, near_d_occ, m_free, near_d_free, near_win = (corr.spectrum(a) for a in win)
         best = np.full(len(f), np.inf)
         for rows, cols in patterns:
-            q = corr.spectrum(truth[:, f[:, 0, None, None] + rows + pad, f[:, 1, None, None] + cols + pad])
+            patch = truth[:, f[:, 0, None, None] + rows + pad, f[:, 1, None, None] + cols + pad]
+            q = corr.spectrum(patch.astype(np.float64))
             psi = 0.0
             for k, (m_k, near_d_k) in enumerate(((m_occ, near_d_occ), (m_free, near_d_free))):
                 psi = psi + _ratio(corr(q[2 + k], m_k), counts[k])
