@@ -32,7 +32,10 @@ def fragments(
     max_shift: Annotated[
         int | None,
         typer.Option(
-            "--max-shift", min=0, max=32, help="Label shift search, each way (cells; 0: off; default: docs)."
+            "--max-shift",
+            min=0,
+            max=32,
+            help="Label shift search, each way (cells; 0: off; default 2, see docs/quality.md).",
         ),
     ] = None,
     max_turn: Annotated[
@@ -41,7 +44,7 @@ def fragments(
             "--max-turn",
             min=0.0,
             max=45.0,
-            help="Label turn search, each way (degrees; 0: off; default: docs).",
+            help="Label turn search, each way (degrees; 0: off; default 0).",
         ),
     ] = None,
     json_out: JsonOpt = False,

@@ -77,3 +77,15 @@ def test_bad_inputs_exit_2(tmp_path, gm):
         proc = gm(*args, check=False)
         assert proc.returncode == 2, args
         assert "Traceback" not in proc.stderr and proc.stderr.startswith("gridmerge: error:"), proc.stderr
+
+
+def test_fragments_help_states_the_label_search_defaults(gm):
+    from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG
+
+    text = " ".join(gm("fragments", "--help").stdout.replace("│", " ").split())
+    assert f"default {MAX_SHIFT_CELLS}," in text and f"default {MAX_TURN_DEG:g})" in text
+
+
+def test_fragments_refuses_an_out_of_range_label_search(gm, tmp_path):
+    r = gm("fragments", "--out", tmp_path / "d", "--max-turn", "60", check=False)
+    assert r.returncode == 2 and "max-turn" in r.stderr
