@@ -10,7 +10,7 @@
 #    keeping the epoch with the lowest validation loss, and writes the checkpoint
 #    (with the dataset manifest's SHA-256, its seed and config) and its curves.
 # 3. The checkpoint is copied into the package.
-# About 3 minutes of simulation and 10 minutes of training on 2 CPU cores.
+# About 2 minutes of simulation and 3 minutes of training on 2 idle CPU cores (measured 2026-12-14).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK="${1:-build/default-model}"
