@@ -12,7 +12,9 @@ and never used for training) over every world id and the noise levels 0, 0.1,
 2. the Spearman correlation between the map score and ψ against the truth
    (masked to what the map observed, as the labels are; the unmasked figure too);
 3. the same correlation for each no-reference baseline (:mod:`quality.baselines`);
-4. the score and a heatmap of every map in ``../shared/real_maps``.
+4. the score and a heatmap of every map in ``../shared/real_maps``, and how
+   its score changes when the map is turned by :data:`TURNS_DEG` (nearest-cell
+   resampling, as ``tests/quality/test_score.py`` does; the issue's limit is 0.03).
 
 It writes ``DIR/report.md``, ``DIR/report.json``, a scatter plot of score
 against ψ and the heatmaps.
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import warnings
@@ -35,10 +38,13 @@ from benchmarks.datasets import EVAL_SEED_MIN
 from mapping import (
     MapWarning,
     OccupancyGrid,
+    Pose2,
     atomic_write_bytes,
     check_writable_dir,
     read_image_map,
     read_map,
+    resample_onto,
+    union_canvas,
 )
 from quality import LabelConfig, label_fragments, load_model, picture_distance, score, write_heatmap
 from quality.baselines import BASELINES
@@ -51,6 +57,8 @@ NO_SEARCH = LabelConfig(max_shift_cells=0, max_turn_deg=0.0)
 REAL_MAPS = Path(
     os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[1].parent / "shared" / "real_maps")
 )
+#: Arbitrary turns (degrees) whose effect on each real map's score is reported.
+TURNS_DEG = (17.0, 45.0, 120.0)
 #: Maps in the real-map folder without a YAML, with the resolution their source gives.
 BARE_IMAGES_M = {"willow_garage/willow-full.pgm": 0.1}
 
@@ -131,6 +139,12 @@ def load_real(name: str, path: Path) -> OccupancyGrid:
         return read_map(path)
 
 
+def turned(grid: OccupancyGrid, yaw_rad: float) -> OccupancyGrid:
+    """``grid`` turned by ``yaw_rad`` about its origin onto a new axis-aligned grid (nearest cell)."""
+    pose = Pose2(0.0, 0.0, yaw_rad)
+    return resample_onto(grid, union_canvas([grid.spec], [pose]), pose)
+
+
 def scatter_png(rows: list[dict]) -> bytes:
     import io
 
@@ -196,14 +210,17 @@ def markdown(summary: dict) -> str:
         "",
         "## 4. Real maps",
         "",
-        "| map | cells | resolution (m) | score | fragments | heatmap |",
-        "|---|---|---|---|---|---|",
+        "| map | cells | resolution (m) | score | fragments | score change turned "
+        + " / ".join(f"{d:g}°" for d in TURNS_DEG)
+        + " | heatmap |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in s["real_maps"]:
         sc = "n/a" if r["score"] is None else f"{r['score']:.3f}"
+        turns = " / ".join("n/a" if d is None else f"{d:+.3f}" for d in r["turned_score_change"].values())
         lines.append(
             f"| {r['map']} | {r['shape'][1]}x{r['shape'][0]} | {r['resolution_m']:g} | {sc} "
-            f"| {r['fragments']} | [png]({r['heatmap']}) |"
+            f"| {r['fragments']} | {turns} | [png]({r['heatmap']}) |"
         )
     return "\n".join(lines) + "\n"
 
@@ -248,6 +265,11 @@ def main(argv: list[str] | None = None) -> None:
         rep = score(grid, model=model)
         heat = heat_dir / (name.replace("/", "__").rsplit(".", 1)[0] + ".png")
         write_heatmap(heat, grid, rep)
+        changes = {}
+        for deg in TURNS_DEG:
+            turned_score = score(turned(grid, math.radians(deg)), model=model).score
+            ok = rep.score is not None and turned_score is not None
+            changes[f"{deg:g}"] = turned_score - rep.score if ok else None
         real.append(
             {
                 "map": name,
@@ -255,6 +277,7 @@ def main(argv: list[str] | None = None) -> None:
                 "resolution_m": grid.resolution_m,
                 "score": rep.score,
                 "fragments": rep.fragments,
+                "turned_score_change": changes,
                 "heatmap": str(heat.relative_to(out)),
             }
         )

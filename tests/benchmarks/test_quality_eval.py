@@ -2,14 +2,20 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from benchmarks import quality_eval
+from mapping import OccupancyGrid, write_map
 
 
 @pytest.mark.slow
 def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "none")  # real maps: tests/quality/test_score
+    # One small stand-in for ../shared/real_maps (the real ones are scored in tests/quality/test_score.py).
+    r, c = np.indices((120, 140))
+    rooms = np.where((r % 30 == 0) | (c % 35 == 0), 100, 0)
+    write_map(OccupancyGrid.from_trinary(rooms, 0.05), tmp_path / "real" / "site" / "rooms.yaml")
+    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "real")
     quality_eval.main(["--out", str(tmp_path), "--runs-per-level", "1", "--duration", "4", "--json"])
     summary = json.loads(capsys.readouterr().out)
     report = json.loads((tmp_path / "report.json").read_text())
@@ -27,3 +33,8 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     assert share["0.0"] > share["1.0"]
     assert (tmp_path / "report.md").read_text().startswith("# Map quality without the truth")
     assert (tmp_path / "score_vs_psi.png").read_bytes()[:4] == b"\x89PNG"
+    (real,) = summary["real_maps"]
+    assert real["map"] == "site/rooms.yaml" and real["fragments"] > 0
+    assert set(real["turned_score_change"]) == {f"{d:g}" for d in quality_eval.TURNS_DEG}
+    assert all(abs(v) < 1.0 for v in real["turned_score_change"].values())
+    assert (tmp_path / real["heatmap"]).read_bytes()[:4] == b"\x89PNG"

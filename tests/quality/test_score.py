@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from mapping import OccupancyGrid, Pose2, resample, resample_onto, union_canvas, write_map
+from benchmarks.quality_eval import TURNS_DEG, turned
+from mapping import OccupancyGrid, resample, write_map
 from quality import QualityReport, load_model, score, true_region_quality
 from quality.score import heatmap_rgb, write_heatmap
 from tests.conftest import REAL_MAPS, load_real
@@ -21,11 +22,6 @@ def real_map():
     if not path.is_file():
         pytest.skip(f"real maps not available at {REAL_MAPS}")
     return load_real(path)
-
-
-def rotated(grid, yaw_rad):
-    pose = Pose2(0.0, 0.0, yaw_rad)
-    return resample_onto(grid, union_canvas([grid.spec], [pose]), pose)
 
 
 def test_report_contract(real_map):
@@ -58,10 +54,10 @@ def test_rotation_by_90_degrees_is_stable(real_map):
         np.testing.assert_allclose(np.rot90(base.region, k), r.region, atol=1e-5)
 
 
-@pytest.mark.parametrize("deg", [17.0, 45.0, 120.0])
+@pytest.mark.parametrize("deg", TURNS_DEG)
 def test_rotation_by_any_angle_is_stable(real_map, deg):
     base = score(real_map).score
-    assert abs(score(rotated(real_map, math.radians(deg))).score - base) <= 0.03
+    assert abs(score(turned(real_map, math.radians(deg))).score - base) <= 0.03
 
 
 def test_resolution_is_brought_to_the_models(real_map):
