@@ -37,7 +37,7 @@ from benchmarks.quality_eval import held_out_maps, observed_mask
 from mapping import ConfigError, atomic_write_bytes, check_writable_dir
 from quality import LabelConfig, label_fragments, picture_distance, score
 from quality.dataset import FragmentSet
-from quality.fragments import EVAL_STEP, lattice_positions, qualifying_windows, to_model_resolution
+from quality.fragments import to_model_resolution
 from quality.model import QualityModel
 from quality.net import encode, init_parameters
 from quality.train import TrainConfig, dihedral, train
@@ -109,10 +109,9 @@ def study_variant(config: LabelConfig, train_maps, val_maps, held_out, args) -> 
     model = QualityModel(result.net)
     pred, good, noise, scores, shares, psis = [], [], [], [], [], []
     for rec, g_model, t_model, grid, truth in held_out:
-        pos = lattice_positions(qualifying_windows(g_model), EVAL_STEP)
-        if not len(pos):
-            continue
         rep = score(grid, model=model)
+        if rep.score is None:  # no qualifying fragment
+            continue
         lab = label_fragments(g_model, t_model, rep.positions, config)
         pred.append(rep.fragment_good >= 0.5)
         good.append(lab.good)
