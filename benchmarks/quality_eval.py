@@ -38,13 +38,11 @@ from benchmarks.datasets import EVAL_SEED_MIN
 from mapping import (
     MapWarning,
     OccupancyGrid,
-    Pose2,
     atomic_write_bytes,
     check_writable_dir,
     read_image_map,
     read_map,
-    resample_onto,
-    union_canvas,
+    turned,
 )
 from quality import LabelConfig, label_fragments, load_model, picture_distance, score, write_heatmap
 from quality.baselines import BASELINES
@@ -99,6 +97,8 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
     return {
         "score": report.score,
+        # The seed's score: the map's own stride-8 lattice only, no turned views.
+        "score_own": float(report.fragment_good.mean()) if report.fragments else None,
         "fragments": report.fragments,
         "psi_cells": picture_distance(truth, grid, mask=mask).psi_cells,
         "psi_unmasked_cells": picture_distance(truth, grid).psi_cells,
@@ -137,12 +137,6 @@ def load_real(name: str, path: Path) -> OccupancyGrid:
         if name in BARE_IMAGES_M:
             return read_image_map(path, BARE_IMAGES_M[name])
         return read_map(path)
-
-
-def turned(grid: OccupancyGrid, yaw_rad: float) -> OccupancyGrid:
-    """``grid`` turned by ``yaw_rad`` about its origin onto a new axis-aligned grid (nearest cell)."""
-    pose = Pose2(0.0, 0.0, yaw_rad)
-    return resample_onto(grid, union_canvas([grid.spec], [pose]), pose)
 
 
 def scatter_png(rows: list[dict]) -> bytes:
@@ -238,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for rec, grid, truth in held_out_maps(args.runs_per_level, args.duration):
         rows.append({**rec, **evaluate_map(model, grid, truth)})
-    scored = [r for r in rows if r["score"] is not None]
+    scored = [r for r in rows if r["score"] is not None and r["score_own"] is not None]
     n_frag = sum(r["fragments"] for r in rows)
     per_level = {}
     for lv in NOISE_LEVELS:
@@ -254,6 +248,11 @@ def main(argv: list[str] | None = None) -> None:
     psi_u = [r["psi_unmasked_cells"] for r in scored]
     corr = {"CNN score": {"psi": spearman([r["score"] for r in scored], psi)}}
     corr["CNN score"]["psi_unmasked"] = spearman([r["score"] for r in scored], psi_u)
+    own = [r["score_own"] for r in scored]
+    corr["CNN, own lattice only (the seed's score)"] = {
+        "psi": spearman(own, psi),
+        "psi_unmasked": spearman(own, psi_u),
+    }
     for name in BASELINES:
         vals = [r["baselines"][name] for r in scored]
         corr[name] = {"psi": spearman(vals, psi), "psi_unmasked": spearman(vals, psi_u)}
@@ -293,7 +292,7 @@ def main(argv: list[str] | None = None) -> None:
         "per_noise_level": per_level,
         "spearman": corr,
         "cnn_beats_every_baseline": all(
-            abs(corr["CNN score"]["psi"]) > abs(d["psi"]) for k, d in corr.items() if k != "CNN score"
+            abs(corr["CNN score"]["psi"]) > abs(d["psi"]) for k, d in corr.items() if not k.startswith("CNN")
         ),
         "label_config": asdict(LabelConfig()),
         "real_maps": real,

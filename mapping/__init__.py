@@ -11,7 +11,15 @@ from mapping.errors import (
     MapValueError,
     OutputError,
 )
-from mapping.geometry import downsample, resample, resample_onto, union_canvas
+from mapping.geometry import (
+    downsample,
+    resample,
+    resample_onto,
+    turn_about_centre,
+    turned,
+    union_canvas,
+    warp_values,
+)
 from mapping.grid import (
     DEFAULT_MAX_CELLS,
     FREE_THRESH,
@@ -62,7 +70,10 @@ __all__ = [
     "read_map",
     "resample",
     "resample_onto",
+    "turn_about_centre",
+    "turned",
     "union_canvas",
+    "warp_values",
     "wrap_angle",
     "write_map",
 ]

@@ -57,41 +57,129 @@ def downsample(grid: OccupancyGrid, resolution_m: float) -> OccupancyGrid:
     return OccupancyGrid(lo, resolution_m, grid.origin)
 
 
+def warp_values(
+    values: np.ndarray,
+    src: GridSpec,
+    target: GridSpec,
+    src_to_target: Pose2 = _IDENTITY,
+    *,
+    interpolation: str = "nearest",
+    fill: float = 0.0,
+) -> np.ndarray:
+    """Per-cell ``values`` on grid ``src``, read under every cell of ``target`` (``fill`` outside).
+
+    The one warp behind :func:`resample_onto`, for arrays that are not
+    occupancy (region quality, counts). ``src_to_target`` is the pose of
+    src's frame in target's frame. No class-aware downsampling here.
+    """
+    flags = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR}.get(interpolation)
+    if flags is None:
+        raise ValueError(f"interpolation must be 'nearest' or 'linear', got {interpolation!r}")
+    if values.shape != src.shape:
+        raise ValueError(f"values {values.shape} do not match the source grid {src.shape}")
+    m = target_to_source_affine(src, target, src_to_target)
+    # cv2 puts pixel centres at integers, our cell coordinates at +0.5.
+    shift = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
+    m_cv = np.linalg.inv(shift) @ m @ shift
+    return cv2.warpAffine(
+        np.ascontiguousarray(values),
+        m_cv[:2],
+        (target.shape[1], target.shape[0]),
+        flags=flags | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=float(fill),
+    )
+
+
 def resample_onto(
     src: OccupancyGrid,
     target: GridSpec,
     src_to_target: Pose2 = _IDENTITY,
     *,
     interpolation: str = "nearest",
+    supersample: int = 1,
 ) -> OccupancyGrid:
     """Warp ``src`` onto the ``target`` grid, given the pose of src's frame in target's frame.
 
     Cells outside ``src`` come out unknown. A coarser target is first
     downsampled class-aware (see :func:`downsample`), so thin walls survive.
+    With ``supersample`` = s > 1 (nearest only), every target cell instead reads
+    s x s points spread evenly over it and combines them class-aware, as
+    :func:`downsample` does (occupied if any point is, free if at least half
+    are, else unknown): a turn made so breaks walls into fewer, finer steps
+    than one nearest sample per cell.
 
     >>> g = OccupancyGrid.from_trinary(np.array([[100, 0], [0, 0]]), 1.0)
     >>> moved = resample_onto(g, GridSpec((2, 3), 1.0), Pose2(1.0, 0.0, 0.0))
     >>> moved.trinary().tolist()
     [[-1, 100, 0], [-1, 0, 0]]
     """
-    flags = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR}.get(interpolation)
-    if flags is None:
-        raise ValueError(f"interpolation must be 'nearest' or 'linear', got {interpolation!r}")
-    if target.resolution_m > src.resolution_m * (1 + 1e-9):
-        src = downsample(src, target.resolution_m)
-    m = target_to_source_affine(src.spec, target, src_to_target)
-    # cv2 puts pixel centres at integers, our cell coordinates at +0.5.
-    shift = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
-    m_cv = np.linalg.inv(shift) @ m @ shift
-    out = cv2.warpAffine(
-        np.ascontiguousarray(src.logodds),
-        m_cv[:2],
-        (target.shape[1], target.shape[0]),
-        flags=flags | cv2.WARP_INVERSE_MAP,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=0.0,
+    if supersample < 1 or (supersample > 1 and interpolation != "nearest"):
+        raise ValueError(
+            f"supersample must be >= 1, and 1 unless nearest, got {supersample=}, {interpolation=}"
+        )
+    if supersample == 1:
+        if target.resolution_m > src.resolution_m * (1 + 1e-9):
+            src = downsample(src, target.resolution_m)
+        out = warp_values(src.logodds, src.spec, target, src_to_target, interpolation=interpolation)
+        return OccupancyGrid(out, target.resolution_m, target.origin)
+    occupied = np.zeros(target.shape, np.int32)  # samples per cell, up to supersample**2
+    free = np.zeros(target.shape, np.int32)
+    res, (ox, oy, yaw) = target.resolution_m, target.origin
+    c, s = math.cos(yaw), math.sin(yaw)
+    for i in range(supersample):
+        for j in range(supersample):
+            du, dv = ((j + 0.5) / supersample - 0.5) * res, ((i + 0.5) / supersample - 0.5) * res
+            shifted = GridSpec(target.shape, res, Pose2(ox + c * du - s * dv, oy + s * du + c * dv, yaw))
+            sample = OccupancyGrid(warp_values(src.logodds, src.spec, shifted, src_to_target), res)
+            occupied += sample.occupied
+            free += sample.free
+    out = np.zeros(target.shape, np.float32)
+    out[2 * free >= supersample**2] = -LOGODDS_LIMIT
+    out[occupied > 0] = LOGODDS_LIMIT
+    return OccupancyGrid(out, res, target.origin)
+
+
+def turn_about_centre(
+    spec: GridSpec, yaw_rad: float, *, resolution_m: float | None = None, cells_multiple: int = 1
+) -> tuple[GridSpec, Pose2]:
+    """The axis-aligned grid that holds ``spec`` turned by ``yaw_rad`` about its centre, and the turn.
+
+    Returns ``(canvas, pose)``: ``pose`` is the pose of ``spec``'s frame in the
+    canvas's frame (a turn that keeps the map's centre in place), and the
+    canvas (at ``resolution_m``, by default ``spec``'s) is centred on that
+    centre and just covers the turned map, its sides rounded up to a multiple
+    of ``cells_multiple`` cells. Because both centres coincide,
+    turning a map that was first turned by a quarter turn samples the same
+    points, turned: the views of ``np.rot90`` copies agree cell for cell.
+    """
+    h, w = spec.shape
+    centre = spec.cell_to_world(np.array([h / 2.0, w / 2.0]))
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    turn = np.array([[c, -s], [s, c]])
+    pose = Pose2(*(centre - turn @ centre), float(yaw_rad))
+    corners = spec.cell_to_world(np.array([[0, 0], [0, w], [h, 0], [h, w]], np.float64)) - centre
+    half_x, half_y = np.abs(corners @ turn.T).max(axis=0)
+    res = resolution_m or spec.resolution_m
+    cols, rows = (
+        cells_multiple * max(1, math.ceil(2.0 * v / res / cells_multiple - 1e-6)) for v in (half_x, half_y)
     )
-    return OccupancyGrid(out, target.resolution_m, target.origin)
+    origin = Pose2(float(centre[0] - cols * res / 2.0), float(centre[1] - rows * res / 2.0), 0.0)
+    return GridSpec((rows, cols), res, origin), pose
+
+
+def turned(grid: OccupancyGrid, yaw_rad: float) -> OccupancyGrid:
+    """``grid`` turned by ``yaw_rad`` about its centre onto a new axis-aligned grid (nearest cell).
+
+    See :func:`turn_about_centre` for the new grid and the turn between the
+    two frames, which carries per-cell results back with :func:`warp_values`.
+
+    >>> g = OccupancyGrid.from_trinary(np.array([[100, 0, 0]]), 1.0)
+    >>> turned(g, math.pi / 2).trinary().tolist()  # row 0 is the bottom: -x turns to -y
+    [[100], [0], [0]]
+    """
+    canvas, pose = turn_about_centre(grid.spec, yaw_rad)
+    return resample_onto(grid, canvas, pose)
 
 
 def resample(grid: OccupancyGrid, resolution_m: float) -> OccupancyGrid:

@@ -61,13 +61,16 @@ class RuleParams:
     map's quality is higher by more than 0.17. Both were chosen on simulated
     pairs from training-side seeds (below 1,000,000), never the benchmark's.
     ``reject_below`` is the quality under which a map's region is dropped
-    where another map knows it better (the seed's 0.5 threshold between poor
-    and good).
+    where another map knows it better: 0.2, where the network is fairly sure
+    the region is poor. The seed's 0.5 between poor and good dropped too much
+    of the better map once scores came from turned views (``quality.score``),
+    which run lower: on ``--noise 0.1,0.9`` office pairs of seeds 6-16, mean
+    masked psi 8.60 cells at 0.2 against 8.65 at 0.5 (weighted 8.55, max 8.94).
     """
 
     sharpness: float = 10.0
     occupied_share: float = 0.15
-    reject_below: float = 0.5
+    reject_below: float = 0.2
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.sharpness) and self.sharpness >= 0):
@@ -198,7 +201,7 @@ def fuse_reject(
     """``weighted`` after dropping cells of maps below ``reject_below`` that another map knows better.
 
     >>> lo = np.array([[[4.0]], [[-4.0]]], np.float32)
-    >>> q = np.array([[[0.6]], [[0.4]]])
+    >>> q = np.array([[[0.6]], [[0.1]]])
     >>> fuse_reject(lo, lo != 0, q).logodds.tolist()
     [[4.0]]
     """

@@ -59,26 +59,25 @@ class FragmentFilter:
 def box_sums(values: np.ndarray, size: int) -> np.ndarray:
     """Sum of ``values`` over every ``size x size`` window, indexed by the window's first cell.
 
-    Returns a float64 ``(H - size + 1, W - size + 1)`` array (empty when the
-    map is smaller than a window), from one integral image.
+    Returns a ``(H - size + 1, W - size + 1)`` array (empty when the map is
+    smaller than a window), from one integral image: float64, or exact int32
+    counts for a boolean mask (half the memory, for the rate filters of big maps).
 
     >>> box_sums(np.ones((4, 5)), 2)
     array([[4., 4., 4., 4.],
            [4., 4., 4., 4.],
            [4., 4., 4., 4.]])
     """
-    v = np.asarray(values, dtype=np.float64)
+    v = np.asarray(values)
+    counts = v.dtype == np.bool_
     h, w = v.shape
     if h < size or w < size:
-        return np.zeros((max(h - size + 1, 0), max(w - size + 1, 0)))
-    s = cv2.integral(v, sdepth=cv2.CV_64F)  # (H+1, W+1), s[r, c] = sum of v[:r, :c]
+        return np.zeros((max(h - size + 1, 0), max(w - size + 1, 0)), np.int32 if counts else np.float64)
+    if counts:
+        s = cv2.integral(v.view(np.uint8), sdepth=cv2.CV_32S)  # (H+1, W+1), s[r, c] = sum of v[:r, :c]
+    else:
+        s = cv2.integral(v.astype(np.float64, copy=False), sdepth=cv2.CV_64F)
     return s[size:, size:] - s[:-size, size:] - s[size:, :-size] + s[:-size, :-size]
-
-
-def window_rates(grid: OccupancyGrid, size: int = FRAGMENT_CELLS) -> tuple[np.ndarray, np.ndarray]:
-    """Known and occupied rates of every ``size x size`` window of ``grid``."""
-    area = float(size * size)
-    return box_sums(grid.known, size) / area, box_sums(grid.occupied, size) / area
 
 
 def qualifying_windows(grid: OccupancyGrid, filt: FragmentFilter = FragmentFilter()) -> np.ndarray:
@@ -88,9 +87,10 @@ def qualifying_windows(grid: OccupancyGrid, filt: FragmentFilter = FragmentFilte
     >>> qualifying_windows(g).sum(), qualifying_windows(g).shape
     (np.int64(9), (3, 3))
     """
-    known, occupied = window_rates(grid, filt.size)
-    # A small tolerance keeps a window exactly at a threshold in, despite float sums.
-    return (known >= filt.min_known_rate - 1e-9) & (occupied >= filt.min_occupied_rate - 1e-9)
+    area = float(filt.size * filt.size)
+    # Counts against rate x area; a small tolerance keeps a window exactly at a threshold in.
+    known = box_sums(grid.known, filt.size) >= (filt.min_known_rate - 1e-9) * area
+    return known & (box_sums(grid.occupied, filt.size) >= (filt.min_occupied_rate - 1e-9) * area)
 
 
 def lattice_positions(qualifying: np.ndarray, step: int = EVAL_STEP) -> np.ndarray:
@@ -117,23 +117,34 @@ def extract(array: np.ndarray, positions: np.ndarray, size: int = FRAGMENT_CELLS
 
 
 def region_sums(
-    values: np.ndarray, positions: np.ndarray, shape: tuple[int, int], size: int = FRAGMENT_CELLS
+    values: np.ndarray,
+    positions: np.ndarray,
+    shape: tuple[int, int],
+    size: int = FRAGMENT_CELLS,
+    step: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per cell, the sum of ``values`` over the fragments that cover it, and how many do.
+    """Sum of ``values`` over the fragments covering each cell (or ``step x step`` block), and their count.
 
     ``values[i]`` belongs to the fragment whose first cell is ``positions[i]``.
     A cell (r, c) is covered by the fragments starting in
     ``[r - size + 1, r] x [c - size + 1, c]``, so both are box sums over a
-    grid of fragment starts. Returns two float64 ``shape`` arrays.
+    grid of fragment starts. When the starts lie on a stride-``step`` lattice
+    and ``size`` is a multiple of ``step``, every cell of a block is covered
+    by the same fragments, so the sums are kept per block (``shape`` in
+    blocks), ``step**2`` times smaller. Returns two float64 ``shape`` arrays.
     """
-    h, w = shape
-    starts_sum = np.zeros((h + size - 1, w + size - 1))
-    starts_cnt = np.zeros_like(starts_sum)
     pos = np.asarray(positions, np.int64).reshape(-1, 2)
-    # Padding by size-1 on the top/left makes box window (r, c) cover starts r-size+1..r.
-    np.add.at(starts_sum, (pos[:, 0] + size - 1, pos[:, 1] + size - 1), np.asarray(values, np.float64))
-    np.add.at(starts_cnt, (pos[:, 0] + size - 1, pos[:, 1] + size - 1), 1.0)
-    return box_sums(starts_sum, size), box_sums(starts_cnt, size)
+    if size % step or (pos % step).any():
+        raise ValueError(f"fragments of {size} cells on a stride-{step} lattice are needed for block sums")
+    k = size // step
+    h, w = shape
+    starts_sum = np.zeros((h + k - 1, w + k - 1))
+    starts_cnt = np.zeros_like(starts_sum)
+    # Padding by k-1 on the top/left makes box window (a, b) cover starts a-k+1..a.
+    at = (pos[:, 0] // step + k - 1, pos[:, 1] // step + k - 1)
+    np.add.at(starts_sum, at, np.asarray(values, np.float64))
+    np.add.at(starts_cnt, at, 1.0)
+    return box_sums(starts_sum, k), box_sums(starts_cnt, k)
 
 
 def mean_or_nan(total: np.ndarray, count: np.ndarray) -> np.ndarray:

@@ -6,21 +6,30 @@ resolution (0.05 m: 32 cells = 1.6 m whatever the source resolution, see
 the stride-8 lattice gets P(good) from one dense pass of QualityNet, the
 overall score is their mean, and a cell's region quality is the mean P(good)
 of the fragments covering it, returned on the map's own cells. Beyond the
-seed, this is done for the map's 4 quarter-turn orientations and pooled (see :func:`score`),
-which makes the score invariant to rotations by 90 degrees. A map with no
+seed, this is done for 16 turned views of the map and pooled (see
+:func:`score`), so that the score hardly changes when the map is turned. A map with no
 qualifying fragment has score ``None``: there is nothing to judge, which is
 not the same as a bad map.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from mapping import OccupancyGrid, OutputError, atomic_write_bytes
+from mapping import (
+    GridSpec,
+    OccupancyGrid,
+    OutputError,
+    atomic_write_bytes,
+    resample_onto,
+    turn_about_centre,
+    warp_values,
+)
 from quality.fragments import (
     EVAL_STEP,
     FRAGMENT_CELLS,
@@ -33,6 +42,10 @@ from quality.fragments import (
 )
 from quality.model import QualityModel, load_model
 from quality.net import TILE_OUTPUTS, dense_good_prob
+
+#: Turns (degrees) of the views a map is judged through, each also in its 4
+#: quarter turns: 16 orientations 22.5 degrees apart, none the map's own.
+VIEW_TURNS_DEG = (11.25, 33.75, 56.25, 78.75)
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,6 +94,17 @@ def quarter_turns(a: np.ndarray) -> list[tuple[np.ndarray, int]]:
     return [(np.rot90(a, k), k) for k in range(4)]
 
 
+def lattice_good(
+    model: QualityModel, grid: OccupancyGrid, *, tile_outputs: int = TILE_OUTPUTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """The qualifying stride-8 fragments of ``grid`` (first cells) and their P(good), from one dense pass."""
+    pos = lattice_positions(qualifying_windows(grid), EVAL_STEP)
+    if not len(pos):
+        return pos, np.zeros(0, np.float32)
+    dense = dense_good_prob(model.net, grid.prob, tile_outputs=tile_outputs)
+    return pos, dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
+
+
 def score(
     grid: OccupancyGrid,
     *,
@@ -92,13 +116,20 @@ def score(
     ``model`` is a loaded :class:`~quality.model.QualityModel`, a checkpoint
     path, or ``None`` for the shipped default model.
 
-    Beyond the seed, the map is judged in its 4 orientations by quarter turns,
-    each with its own stride-8 lattice, and the score and region map average
-    over the fragments of all of them. The set of views of a map turned by 90
-    degrees is the same set, so its score is the same (to float rounding), and
-    the 4 lattices sample the map more evenly than one. ``fragments`` counts
-    the qualifying fragments of the map as given (one lattice, the seed's
-    count); ``fragment_good`` and ``positions`` are those fragments'.
+    Beyond the seed, the score and the region map pool the fragments of 16
+    views of the map: turned about its centre by each of
+    :data:`VIEW_TURNS_DEG`, then by each quarter turn, each view with its own
+    stride-8 lattice. A view samples the map at half its cell spacing and
+    combines the samples class-aware (``resample_onto(..., supersample=)``),
+    so walls break into fine steps. None of the views is the map as given, so
+    a map and a turned copy of it are judged through equally resampled views:
+    QualityNet judges staircases harsher than straight walls, and while the
+    map's own view was pooled, turning a real map by 17 to 120 degrees lowered
+    its score by up to 0.12 (0.2 for a 0.1 m map). A quarter turn of the map
+    permutes the views, so its score is the same and its region map turns with
+    it. ``fragments``, ``fragment_good`` and ``positions`` are the seed's: the
+    qualifying fragments of the map as given, with the network's P(good) for
+    each (what fragment accuracy is measured on).
 
     >>> empty = OccupancyGrid.from_trinary(np.full((40, 40), -1), 0.05)
     >>> r = score(empty)
@@ -107,24 +138,37 @@ def score(
     """
     m = _as_model(model)
     g = to_model_resolution(grid, m.resolution_m)
-    total, count = np.zeros(g.shape), np.zeros(g.shape)
-    all_good: list[np.ndarray] = []
-    for logodds, k in quarter_turns(g.logodds):
-        view = g.with_logodds(logodds)
-        pos = lattice_positions(qualifying_windows(view), EVAL_STEP)
-        good = np.zeros(0, np.float32)
-        if len(pos):
-            dense = dense_good_prob(m.net, view.prob, tile_outputs=tile_outputs)
-            good = dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
-        t, c = region_sums(good, pos, view.shape)
-        total += np.rot90(t, -k)
-        count += np.rot90(c, -k)
-        all_good.append(good)
-        if k == 0:
-            own_pos, own_good = pos, good
+    # Samples at half the map's own spacing (at least 2 x 2 per model cell).
+    supersample = max(2, round(2.0 * m.resolution_m / grid.resolution_m))
+    total, count = np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)
+    pooled: list[np.ndarray] = []
+    for deg in VIEW_TURNS_DEG:
+        canvas, pose = turn_about_centre(
+            grid.spec, math.radians(deg), resolution_m=m.resolution_m, cells_multiple=EVAL_STEP
+        )
+        view = resample_onto(grid, canvas, pose, supersample=supersample)
+        # Region sums per 8 x 8 block of the view (its sides are multiples of 8, so the blocks
+        # of its quarter turns line up): 64 times less memory than per cell.
+        blocks = GridSpec(
+            (canvas.shape[0] // EVAL_STEP, canvas.shape[1] // EVAL_STEP),
+            canvas.resolution_m * EVAL_STEP,
+            canvas.origin,
+        )
+        view_total, view_count = np.zeros(blocks.shape), np.zeros(blocks.shape)
+        for logodds, k in quarter_turns(view.logodds):
+            pos, good = lattice_good(m, view.with_logodds(logodds), tile_outputs=tile_outputs)
+            turned_blocks = (logodds.shape[0] // EVAL_STEP, logodds.shape[1] // EVAL_STEP)
+            t, c = region_sums(good, pos, turned_blocks, step=EVAL_STEP)
+            view_total += np.rot90(t, -k)
+            view_count += np.rot90(c, -k)
+            pooled.append(good)
+        back = pose.inverse()  # the view's frame in the map's
+        total += warp_values(view_total.astype(np.float32), blocks, g.spec, back)
+        count += warp_values(view_count.astype(np.float32), blocks, g.spec, back)
+    own_pos, own_good = lattice_good(m, g, tile_outputs=tile_outputs)
     region = region_on_grid(mean_or_nan(total, count), g.spec, grid.spec)
-    pooled = np.concatenate(all_good)
-    overall = float(pooled.astype(np.float64).mean()) if len(pooled) else None
+    all_good = np.concatenate(pooled)
+    overall = float(all_good.astype(np.float64).mean()) if len(all_good) else None
     return QualityReport(overall, int(len(own_pos)), region, m.resolution_m, own_good, own_pos)
 
 

@@ -43,13 +43,15 @@ def merge(
         Path | None,
         typer.Option("--truth", help="True map (YAML), in A's frame or the run.json world; for oracle."),
     ] = None,
-    sharpness: Annotated[float, typer.Option("--sharpness", help="k of the quality-weight softmax.")] = 10.0,
+    sharpness: Annotated[
+        float, typer.Option("--sharpness", help="k of the quality-weight softmax.")
+    ] = 10.0,
     occupied_share: Annotated[
         float, typer.Option("--occupied-share", help="Weight share that makes a cell occupied in the vote.")
     ] = 0.15,
     reject_below: Annotated[
         float, typer.Option("--reject-below", help="Quality under which reject drops.")
-    ] = 0.5,
+    ] = 0.2,
     model: Annotated[
         Path | None, typer.Option("--model", help="Quality model checkpoint (default: shipped).")
     ] = None,

@@ -3,10 +3,12 @@
 ``python -m benchmarks.perf.score_dense --json``. Both give P(good) for every
 fragment on the stride-8 lattice of a 1000 x 1000 map; they must agree to 1e-4
 (``max_abs_diff``) before they are timed. ``--memory`` also scores a
-4000 x 4000 map densely in a fresh process and reports that process's peak
-resident memory (``ru_maxrss``), and how far that peak lies above the
-resident memory after the imports and the model (the map itself, 64 MiB,
-and the scoring).
+4000 x 4000 map in a fresh process, once with the dense pass alone
+(``memory_4000_dense``) and once with the whole of ``quality.score``, 16
+turned views and the region map (``memory_4000_score``), and reports each
+process's peak resident memory (``ru_maxrss``), how far that peak lies above
+the resident memory after the imports and the model (the map itself, 64 MiB,
+and the scoring), and the seconds taken.
 """
 
 from __future__ import annotations
@@ -23,18 +25,25 @@ from quality.model import load_model
 from quality.net import batched_good_prob, dense_good_prob, lattice_shape
 
 _MEMORY_CHILD = """
-import json, resource
+import json, resource, time
 import numpy as np
+from mapping import OccupancyGrid
+from quality import score
 from quality.model import load_model
 from quality.net import dense_good_prob
-net = load_model().net
+model = load_model()
 status = open("/proc/self/status").read().split("VmRSS:")[1]
 before = int(status.split()[0])  # current resident KiB, after imports and the model
 rng = np.random.default_rng(0)
 prob = (rng.random(({n}, {n}), dtype=np.float32) < 0.05).astype(np.float32)
-out = dense_good_prob(net, prob)
+t0 = time.perf_counter()
+if "{what}" == "dense":
+    shape = list(dense_good_prob(model.net, prob).shape)
+else:  # the whole of quality.score: 16 turned views, region map
+    shape = list(score(OccupancyGrid.from_prob(prob, 0.05), model=model).region.shape)
+seconds = time.perf_counter() - t0
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({{"before_kib": before, "peak_kib": after, "outputs": list(out.shape)}}))
+print(json.dumps({{"before_kib": before, "peak_kib": after, "outputs": shape, "seconds": seconds}}))
 """
 
 
@@ -71,16 +80,21 @@ def main() -> None:
         "max_abs_diff": diff,
     }
     if args.memory:
-        proc = subprocess.run(
-            [sys.executable, "-c", _MEMORY_CHILD.format(n=4000)], capture_output=True, text=True, check=True
-        )
-        mem = json.loads(proc.stdout)
-        result["memory_4000"] = {
-            "peak_rss_gib": mem["peak_kib"] / 2**20,
-            "rss_after_imports_gib": mem["before_kib"] / 2**20,
-            "peak_above_imports_gib": (mem["peak_kib"] - mem["before_kib"]) / 2**20,
-            "outputs": mem["outputs"],
-        }
+        for what in ("dense", "score"):
+            proc = subprocess.run(
+                [sys.executable, "-c", _MEMORY_CHILD.format(n=4000, what=what)],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            mem = json.loads(proc.stdout)
+            result[f"memory_4000_{what}"] = {
+                "peak_rss_gib": mem["peak_kib"] / 2**20,
+                "rss_after_imports_gib": mem["before_kib"] / 2**20,
+                "peak_above_imports_gib": (mem["peak_kib"] - mem["before_kib"]) / 2**20,
+                "outputs": mem["outputs"],
+                "seconds": mem["seconds"],
+            }
     report(result, as_json=args.json)
 
 

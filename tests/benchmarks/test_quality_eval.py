@@ -26,7 +26,11 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     assert 0.0 <= summary["balanced_accuracy"] <= 1.0 and 0.0 <= summary["fragment_accuracy"] <= 1.0
     correct = sum(r["correct"] for r in report["held_out"])
     assert summary["fragment_accuracy"] == pytest.approx(correct / n)
-    assert set(summary["spearman"]) == {"CNN score", *quality_eval.BASELINES}
+    assert set(summary["spearman"]) == {
+        "CNN score",
+        "CNN, own lattice only (the seed's score)",
+        *quality_eval.BASELINES,
+    }
     assert -1.0 <= summary["spearman"]["CNN score"]["psi"] <= 1.0
     # Noise-free maps get better labels than the noisiest ones.
     share = {lv: d["good_share"] for lv, d in summary["per_noise_level"].items()}

@@ -13,7 +13,10 @@ from mapping import (
     downsample,
     resample,
     resample_onto,
+    turn_about_centre,
+    turned,
     union_canvas,
+    warp_values,
 )
 
 
@@ -80,3 +83,51 @@ def test_crop_keeps_world_positions():
     rc = np.argwhere(c.occupied) + 0.5
     src = np.floor(g.world_to_cell(c.cell_to_world(rc))).astype(int)
     assert g.occupied[src[:, 0], src[:, 1]].all() and c.occupied.sum() == g.occupied.sum()
+
+
+def test_turn_about_centre_keeps_the_centre_and_covers_the_map():
+    g = _blocky(np.random.default_rng(3))
+    canvas, pose = turn_about_centre(g.spec, 0.5)
+    centre = g.spec.cell_to_world(np.array([g.shape[0] / 2, g.shape[1] / 2]))
+    moved = (pose.matrix() @ np.r_[centre, 1.0])[:2]
+    np.testing.assert_allclose(moved, centre, atol=1e-12)
+    np.testing.assert_allclose(canvas.cell_to_world(np.array(canvas.shape) / 2), centre, atol=1e-12)
+    assert turned(g, 0.5).occupied.sum() >= 0.9 * g.occupied.sum()  # nothing cut off
+    assert canvas.shape == turn_about_centre(g.spec, 0.5 + math.pi)[0].shape
+
+
+def test_turning_a_quarter_turned_map_gives_the_quarter_turned_view():
+    """Turns about the centre commute with np.rot90: the views of rot90 copies agree cell for cell."""
+    g = _blocky(np.random.default_rng(4))
+    for supersample in (1, 2):
+        canvas, pose = turn_about_centre(g.spec, 0.3)
+        view = resample_onto(g, canvas, pose, supersample=supersample).trinary()
+        for k in (1, 2, 3):
+            q = OccupancyGrid(np.rot90(g.logodds, k), g.resolution_m)
+            canvas_q, pose_q = turn_about_centre(q.spec, 0.3)
+            view_q = resample_onto(q, canvas_q, pose_q, supersample=supersample).trinary()
+            assert np.array_equal(view_q, np.rot90(view, k)), (supersample, k)
+
+
+def test_supersampled_turn_is_class_aware():
+    g = _blocky(np.random.default_rng(5))
+    canvas, pose = turn_about_centre(g.spec, 0.4)
+    one = resample_onto(g, canvas, pose)
+    four = resample_onto(g, canvas, pose, supersample=2)
+    # Occupied wins if any of the four samples hits a wall: walls only grow, and none turns free.
+    assert four.occupied[one.occupied].mean() > 0.95 and four.occupied.sum() > one.occupied.sum()
+    assert (four.free & one.occupied).mean() < 0.01
+    # With no turn and one cell per cell the supersampled warp changes nothing.
+    np.testing.assert_array_equal(resample_onto(g, g.spec, supersample=3).trinary(), g.trinary())
+    with pytest.raises(ValueError, match="supersample"):
+        resample_onto(g, canvas, pose, interpolation="linear", supersample=2)
+
+
+def test_warp_values_carries_fields_like_the_grid():
+    g = _blocky(np.random.default_rng(6))
+    canvas, pose = turn_about_centre(g.spec, 0.7)
+    moved = resample_onto(g, canvas, pose)
+    field = warp_values(g.occupied.astype(np.float32), g.spec, canvas, pose)
+    np.testing.assert_array_equal(field > 0.5, moved.occupied)
+    with pytest.raises(ValueError, match="do not match"):
+        warp_values(np.zeros((3, 3), np.float32), g.spec, canvas, pose)

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
 from merge import METHODS, RuleParams, get_rule, merge_aligned
+from merge.rules import DEFAULT_PARAMS
 
 RULES_WITH_QUALITY = ("weighted", "reject", "oracle")
 
@@ -108,10 +109,11 @@ def test_weighted_averages_within_the_winning_class():
 def test_reject_drops_the_poorer_map_only_below_the_threshold():
     a = OccupancyGrid(np.full((1, 3), -2.0, np.float32), 0.1)
     b = OccupancyGrid(np.full((1, 3), -4.0, np.float32), 0.1)
-    qa = np.array([[0.45, 0.7, 0.45]], np.float32)
-    qb = np.array([[0.40, 0.6, 0.45]], np.float32)
+    t = DEFAULT_PARAMS.reject_below
+    qa = np.array([[t - 0.05, t + 0.2, t - 0.05]], np.float32)
+    qb = np.array([[t - 0.10, t + 0.1, t - 0.05]], np.float32)
     out, fusion = merge_aligned([a, b], "reject", quality=[qa, qb])
-    assert fusion.weights[1, 0, 0] == 0 and out.logodds[0, 0] == -2.0  # B below 0.5 and A better: dropped
+    assert fusion.weights[1, 0, 0] == 0 and out.logodds[0, 0] == -2.0  # B below t and A better: dropped
     w = 1 / (1 + np.exp(-1.0))
     assert out.logodds[0, 1] == pytest.approx(-2 * w - 4 * (1 - w))  # both above the threshold: weighted
     assert fusion.weights[0, 0, 2] == pytest.approx(0.5)  # equal qualities: nobody is dropped
@@ -145,3 +147,14 @@ def test_bad_inputs():
         merge_aligned([g, g], "weighted")
     with pytest.raises(ConfigError):
         RuleParams(sharpness=-1.0)
+
+
+def test_cli_defaults_are_the_rule_defaults():
+    """`gridmerge merge` spells its defaults out (to keep --help free of torch); they must match."""
+    import inspect
+
+    from benchmarks.commands.merge import merge
+
+    params = inspect.signature(merge).parameters
+    for name in ("sharpness", "occupied_share", "reject_below"):
+        assert params[name].default == getattr(DEFAULT_PARAMS, name), name

@@ -36,6 +36,10 @@ def test_box_sums_match_brute_force(h, w, size, seed):
     ).reshape(max(h - size + 1, 0), max(w - size + 1, 0))
     assert got.shape == want.shape
     np.testing.assert_allclose(got, want, atol=1e-9)
+    mask = v < 0.3  # boolean masks are counted exactly, in int32
+    counts = box_sums(mask, size)
+    assert counts.dtype == np.int32
+    np.testing.assert_array_equal(counts, box_sums(mask.astype(np.float64), size))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

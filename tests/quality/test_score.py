@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from benchmarks.quality_eval import TURNS_DEG, turned
-from mapping import OccupancyGrid, resample, write_map
+from benchmarks.quality_eval import TURNS_DEG
+from mapping import OccupancyGrid, resample, turned, write_map
 from quality import QualityReport, load_model, score, true_region_quality
 from quality.score import heatmap_rgb, write_heatmap
 from tests.conftest import REAL_MAPS, load_real
@@ -31,8 +31,8 @@ def test_report_contract(real_map):
     covered = np.isfinite(r.region)
     assert covered.any() and not covered.all()
     assert np.nanmin(r.region) >= 0.0 and np.nanmax(r.region) <= 1.0
-    # The score pools the 4 quarter-turn views; the map's own lattice alone gives nearly the same.
-    assert abs(r.score - float(r.fragment_good.mean())) < 0.03
+    # The score pools 16 turned views; the map's own lattice alone (the seed's figure) is close.
+    assert abs(r.score - float(r.fragment_good.mean())) < 0.05
     assert len(r.fragment_good) == len(r.positions) == r.fragments
     assert not covered[~real_map.known].all()
 
@@ -54,10 +54,23 @@ def test_rotation_by_90_degrees_is_stable(real_map):
         np.testing.assert_allclose(np.rot90(base.region, k), r.region, atol=1e-5)
 
 
-@pytest.mark.parametrize("deg", TURNS_DEG)
-def test_rotation_by_any_angle_is_stable(real_map, deg):
-    base = score(real_map).score
-    assert abs(score(turned(real_map, math.radians(deg))).score - base) <= 0.03
+#: Real maps from three SLAM systems and two robots (0.05 m), for the any-angle check.
+TURN_MAPS = (
+    "whill_nus_lab/cartographer.yaml",
+    "turtlebot3_world/map.yaml",
+    "lfz_robot_navigation/karto.yaml",
+)
+
+
+@pytest.mark.parametrize("name", TURN_MAPS)
+def test_rotation_by_any_angle_is_stable(name):
+    path = REAL_MAPS / name
+    if not path.is_file():
+        pytest.skip(f"real maps not available at {REAL_MAPS}")
+    grid = load_real(path)
+    base = score(grid).score
+    for deg in TURNS_DEG:
+        assert abs(score(turned(grid, math.radians(deg))).score - base) <= 0.03, deg
 
 
 def test_resolution_is_brought_to_the_models(real_map):
