@@ -284,9 +284,10 @@ def true_region_quality(
     """Region quality from the truth: per cell of ``grid``, the share of covering fragments labelled good.
 
     The truth-based counterpart of :attr:`quality.score.QualityReport.region`:
-    the same qualifying stride-8 fragments at the model resolution, but each
-    weighted by its auto-label (1 good, 0 poor) instead of the network's
-    P(good). Returns float32 ``(H, W)`` on ``grid``'s own cells, NaN where no
+    the map's own qualifying stride-8 fragments at the model resolution (the
+    seed's lattice; ``score`` pools turned views instead), each weighted by
+    its auto-label (1 good, 0 poor) instead of the network's P(good).
+    Returns float32 ``(H, W)`` on ``grid``'s own cells, NaN where no
     qualifying fragment covers a cell. ``grid`` must lie on ``grid_true``'s grid.
     """
     g, t = to_model_resolution(grid, resolution_m), to_model_resolution(grid_true, resolution_m)
