@@ -97,8 +97,7 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
     return {
         "score": report.score,
-        # The seed's score: the map's own stride-8 lattice only, no turned views.
-        "score_own": float(report.fragment_good.mean()) if report.fragments else None,
+        "score_own": report.lattice_score,
         "fragments": report.fragments,
         "psi_cells": picture_distance(truth, grid, mask=mask).psi_cells,
         "psi_unmasked_cells": picture_distance(truth, grid).psi_cells,

@@ -52,12 +52,13 @@ VIEW_TURNS_DEG = (11.25, 33.75, 56.25, 78.75)
 class QualityReport:
     """What :func:`score` found.
 
-    ``score``: mean P(good) over the qualifying fragments, ``None`` when none
-    qualifies. ``fragments``: how many qualified. ``region``: float32
-    ``(H, W)`` on the scored grid's own cells, the mean P(good) of the
-    fragments covering each cell, NaN where none does. ``fragment_good``,
-    ``positions``: each fragment's P(good) and first cell (row, col) on the
-    model-resolution grid of ``resolution_m``.
+    ``score``: mean P(good) over the qualifying fragments of the 16 turned
+    views, ``None`` when none qualifies. ``fragments``: how many of the map's
+    own stride-8 fragments qualify. ``region``: float32 ``(H, W)`` on the
+    scored grid's own cells, the mean P(good) of the fragments covering each
+    cell, NaN where none does. ``fragment_good``, ``positions``: each own
+    fragment's P(good) and first cell (row, col) on the model-resolution grid
+    of ``resolution_m``; their mean is the seed's score (:attr:`lattice_score`).
     """
 
     score: float | None
@@ -67,11 +68,17 @@ class QualityReport:
     fragment_good: np.ndarray
     positions: np.ndarray
 
+    @property
+    def lattice_score(self) -> float | None:
+        """The seed's score: mean P(good) over the map's own lattice only (not stable under turns)."""
+        return float(self.fragment_good.astype(np.float64).mean()) if len(self.fragment_good) else None
+
     def as_dict(self) -> dict:
         """The JSON fields of ``gridmerge score`` (no arrays)."""
         covered = np.isfinite(self.region)
         out = {
             "score": self.score,
+            "lattice_score": self.lattice_score,
             "fragments": self.fragments,
             "scored_resolution_m": self.resolution_m,
             "covered_cells": int(covered.sum()),

@@ -43,9 +43,7 @@ def merge(
         Path | None,
         typer.Option("--truth", help="True map (YAML), in A's frame or the run.json world; for oracle."),
     ] = None,
-    sharpness: Annotated[
-        float, typer.Option("--sharpness", help="k of the quality-weight softmax.")
-    ] = 10.0,
+    sharpness: Annotated[float, typer.Option("--sharpness", help="k of the quality-weight softmax.")] = 10.0,
     occupied_share: Annotated[
         float, typer.Option("--occupied-share", help="Weight share that makes a cell occupied in the vote.")
     ] = 0.15,

@@ -32,7 +32,8 @@ def test_report_contract(real_map):
     assert covered.any() and not covered.all()
     assert np.nanmin(r.region) >= 0.0 and np.nanmax(r.region) <= 1.0
     # The score pools 16 turned views; the map's own lattice alone (the seed's figure) is close.
-    assert abs(r.score - float(r.fragment_good.mean())) < 0.05
+    assert r.lattice_score == pytest.approx(float(r.fragment_good.mean()))
+    assert abs(r.score - r.lattice_score) < 0.05 and r.as_dict()["lattice_score"] == r.lattice_score
     assert len(r.fragment_good) == len(r.positions) == r.fragments
     assert not covered[~real_map.known].all()
 
@@ -40,7 +41,7 @@ def test_report_contract(real_map):
 def test_no_qualifying_fragment_gives_none():
     g = OccupancyGrid.from_trinary(np.zeros((100, 100)), 0.05)  # all free, no wall: nothing to judge
     r = score(g)
-    assert r.score is None and r.fragments == 0 and np.isnan(r.region).all()
+    assert r.score is None and r.lattice_score is None and r.fragments == 0 and np.isnan(r.region).all()
     assert "no fragment qualifies" in r.as_dict()["message"]
 
 
