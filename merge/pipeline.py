@@ -35,6 +35,7 @@ from mapping import (
     OccupancyGrid,
     Pose2,
     resample_onto,
+    warp_values,
 )
 from merge.align import (
     DEFAULT_ESTIMATOR,
@@ -86,18 +87,13 @@ class MergeOutput:
 
 
 def warp_field(values: np.ndarray, src: GridSpec, target: GridSpec, pose: Pose2 = _IDENTITY) -> np.ndarray:
-    """Carry a per-cell field in [0, 1] (NaN = none) onto ``target`` with the nearest cell.
+    """Carry a per-cell field (NaN = none) onto ``target`` with the nearest cell; NaN outside ``src``.
 
-    The values ride in an :class:`~mapping.OccupancyGrid` through
-    :func:`mapping.resample_onto`, so the project's one warp is used: stored as
-    ``value + 1`` so that NaN and outside both arrive as 0, then NaN again.
     ``target`` must not be coarser than ``src`` (nearest cell keeps the values).
     """
     if target.resolution_m > src.resolution_m * (1 + 1e-9):
         raise MapValueError(f"warp_field needs a target at least as fine as {src.resolution_m} m")
-    enc = np.where(np.isfinite(values), np.asarray(values, np.float64) + 1.0, 0.0)
-    out = resample_onto(OccupancyGrid(enc, src.resolution_m, src.origin), target, pose).logodds
-    return np.where(out > 0.5, out - 1.0, np.nan).astype(np.float32)
+    return warp_values(np.asarray(values, np.float32), src, target, pose, fill=np.nan)
 
 
 def read_transforms(path: str | Path, map_names: Sequence[str]) -> list[Pose2]:
