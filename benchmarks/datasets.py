@@ -229,7 +229,9 @@ def synthetic_map(truth: OccupancyGrid, level: float, rng: np.random.Generator) 
 
 
 # -- one map ---------------------------------------------------------------------------
-def _simulate(job: MapJob) -> tuple[OccupancyGrid, list[tuple[OccupancyGrid, float]]]:
+def _simulate(
+    job: MapJob, *, perfect_localisation: bool = False
+) -> tuple[OccupancyGrid, list[tuple[OccupancyGrid, float]]]:
     if job.source == "synthetic":
         from sim.truth import ground_truth
         from sim.worlds import make_world
@@ -237,14 +239,18 @@ def _simulate(job: MapJob) -> tuple[OccupancyGrid, list[tuple[OccupancyGrid, flo
         truth = ground_truth(make_world(job.world, job.world_seed), job.resolution_m)
         rng = np.random.default_rng(job.sim_seed)
         return truth, [(synthetic_map(truth, lv, rng), lv) for lv in job.noise_levels]
-    from sim import LaserConfig, SimConfig, run_simulation
+    from sim import LaserConfig, NoiseProfile, SimConfig, run_simulation
 
+    noise = None
+    if perfect_localisation:
+        noise = tuple(NoiseProfile.from_level(lv).with_perfect_localisation() for lv in job.noise_levels)
     result = run_simulation(
         SimConfig(
             world=job.world,
             world_seed=job.world_seed,
             robots=job.robots,
             noise_levels=job.noise_levels,
+            noise=noise,
             seed=job.sim_seed,
             duration_s=job.duration_s,
             resolution_m=job.resolution_m,
@@ -265,9 +271,13 @@ class RobotMap:
     randomisation: dict
 
 
-def robot_maps(job: MapJob) -> list[RobotMap]:
-    """Simulate one job, randomise each robot's map and draw ``per_map`` random qualifying fragments."""
-    truth, maps = _simulate(job)
+def robot_maps(job: MapJob, *, perfect_localisation: bool = False) -> list[RobotMap]:
+    """Simulate one job, randomise each robot's map and draw ``per_map`` random qualifying fragments.
+
+    ``perfect_localisation`` keeps the scan noise of each level but removes its
+    odometry drift and pose jumps (:meth:`sim.NoiseProfile.with_perfect_localisation`).
+    """
+    truth, maps = _simulate(job, perfect_localisation=perfect_localisation)
     out = []
     for (grid, level), dr in zip(maps, job.randomisation, strict=True):
         grid = as_published(grid, trinary=dr["trinary"], unknown_grey=dr["unknown_grey"])

@@ -13,6 +13,10 @@ alignment search of ``S`` cells and ``T`` degrees each way):
   the *share of good labels*: the correlation a perfect classifier of those
   labels would reach, which bounds what any model trained on them can do.
 
+``--localisation perfect`` simulates every map (training and held-out) with
+the levels' scan noise but no odometry drift and no pose jumps: how much of
+the labels' difficulty drift, which a fragment cannot show, causes.
+
 ``--big`` adds, per variant, a CNN of about 290,000 parameters (38 times
 QualityNet, batch-normalised 3 x 3 blocks of 32, 64 and 128 filters, global
 pooling) trained on the same labels: if it does no better than QualityNet on
@@ -26,6 +30,7 @@ import argparse
 import json
 import sys
 from dataclasses import asdict
+from functools import partial
 
 import numpy as np
 import torch
@@ -133,6 +138,7 @@ def study_variant(config: LabelConfig, train_maps, val_maps, held_out, args) -> 
         "accuracy": float((p == g).mean()),
         "majority_rate": float(max(g.mean(), 1 - g.mean())),
         "balanced_accuracy": float(0.5 * (p[g].mean() + (~p[~g]).mean())),
+        "accuracy_by_noise": {f"{lv:.1f}": float((p == g)[n == lv].mean()) for lv in np.unique(n)},
         "spearman_score": float(spearmanr(scores, psis).statistic),
         "spearman_label_share": float(spearmanr(shares, psis).statistic),
     }
@@ -146,7 +152,8 @@ def markdown(summary: dict) -> str:
         "# Label study: what each label definition allows",
         "",
         f"Command: `{summary['command']}`. Training maps: {summary['train_maps']} robot maps (dataset seed "
-        f"{summary['seed']}); held-out maps: {summary['held_out_maps']} (world seeds >= 1,000,000).",
+        f"{summary['seed']}); held-out maps: {summary['held_out_maps']} (world seeds >= 1,000,000). "
+        f"Localisation: {summary['localisation']}.",
         "",
         "| search (cells : degrees) | good, noise-free | good, all | accuracy | majority rate "
         "| balanced accuracy | ρ(score, ψ) | ρ(share of good labels, ψ) | big CNN val accuracy |",
@@ -175,6 +182,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--variant", action="append", help="SHIFT_CELLS:TURN_DEG (repeatable)")
     p.add_argument("--runs-per-level", type=int, default=2, help="held-out runs per world and noise level")
     p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per held-out run")
+    p.add_argument(
+        "--localisation",
+        choices=("odometry", "perfect"),
+        default="odometry",
+        help="odometry: the levels' drift and pose jumps (as everywhere else); perfect: scan noise only",
+    )
     p.add_argument("--big", action="store_true", help="also train the large CNN (slow: minutes per epoch)")
     p.add_argument("--big-epochs", type=int, default=4)
     p.add_argument("--workers", type=int, default=2)
@@ -186,14 +199,18 @@ def main(argv: list[str] | None = None) -> None:
 
     jobs = plan_jobs(FragmentsConfig(maps=args.maps, seed=args.seed, per_map=args.per_map), world_ids())
     maps = {"train": [], "val": []}
-    for job, res in run_all(robot_maps, [j for j in jobs if j.split in maps], workers=args.workers):
+    perfect = args.localisation == "perfect"
+    simulate = partial(robot_maps, perfect_localisation=perfect)
+    for job, res in run_all(simulate, [j for j in jobs if j.split in maps], workers=args.workers):
         maps[job.split].append((job.index, res))
     train_maps, val_maps = (
         [rm for _, res in sorted(maps[s], key=lambda t: t[0]) for rm in res] for s in maps
     )
     held_out = [
         (rec, to_model_resolution(grid), to_model_resolution(truth), grid, truth)
-        for rec, grid, truth in held_out_maps(args.runs_per_level, args.duration)
+        for rec, grid, truth in held_out_maps(
+            args.runs_per_level, args.duration, perfect_localisation=perfect
+        )
     ]
     rows = []
     for config in variants:
@@ -202,6 +219,7 @@ def main(argv: list[str] | None = None) -> None:
     summary = {
         "command": "python -m benchmarks.label_study " + " ".join(sys.argv[1:] if argv is None else argv),
         "seed": args.seed,
+        "localisation": args.localisation,
         "train_maps": len(train_maps),
         "held_out_maps": len(held_out),
         "variants": rows,

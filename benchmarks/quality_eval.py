@@ -61,9 +61,12 @@ TURNS_DEG = (17.0, 45.0, 120.0)
 BARE_IMAGES_M = {"willow_garage/willow-full.pgm": 0.1}
 
 
-def held_out_maps(runs_per_level: int, duration_s: float):
-    """Yield (record, map on the truth's grid, truth) for every held-out simulation."""
-    from sim import SimConfig, run_simulation, world_ids
+def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisation: bool = False):
+    """Yield (record, map on the truth's grid, truth) for every held-out simulation.
+
+    ``perfect_localisation``: the levels' scan noise without their odometry drift and pose jumps.
+    """
+    from sim import NoiseProfile, SimConfig, run_simulation, world_ids
 
     for w_i, world in enumerate(world_ids()):
         for l_i, level in enumerate(NOISE_LEVELS):
@@ -74,6 +77,9 @@ def held_out_maps(runs_per_level: int, duration_s: float):
                     world_seed=world_seed,
                     robots=1,
                     noise_levels=(level,),
+                    noise=(NoiseProfile.from_level(level).with_perfect_localisation(),)
+                    if perfect_localisation
+                    else None,
                     seed=EVAL_SEED_MIN + world_seed,
                     duration_s=duration_s,
                 )

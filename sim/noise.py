@@ -19,7 +19,7 @@ turn the estimate at once, the way a failed loop closure leaves a broken map.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -36,6 +36,17 @@ _COMPONENTS = (
     "dropout_prob",
     "dark_fraction",
     "spurious_prob",
+    "odom_alpha1",
+    "odom_alpha2",
+    "odom_alpha3",
+    "odom_alpha4",
+    "heading_bias_rad_per_m",
+    "jump_rate_hz",
+    "jump_sigma_m",
+    "jump_sigma_rad",
+)
+#: The components that corrupt the pose estimate (the rest corrupt the scans).
+POSE_COMPONENTS = (
     "odom_alpha1",
     "odom_alpha2",
     "odom_alpha3",
@@ -110,6 +121,18 @@ class NoiseProfile:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    def with_perfect_localisation(self) -> NoiseProfile:
+        """The same scan noise with exact poses: no odometry drift, no pose jumps (``level`` kept).
+
+        What a robot whose SLAM never drifts would map; ``benchmarks.label_study``
+        uses it to measure how much of the label's difficulty drift causes.
+
+        >>> p = NoiseProfile.from_level(0.5).with_perfect_localisation()
+        >>> p.odom_alpha1, p.jump_rate_hz, p.range_sigma_m, p.level
+        (0.0, 0.0, 0.02, 0.5)
+        """
+        return replace(self, **dict.fromkeys(POSE_COMPONENTS, 0.0))
 
     @cached_property  # asked at every scan and odometry step; the profile is frozen
     def is_zero(self) -> bool:

@@ -30,3 +30,16 @@ def test_study_on_a_tiny_set(tmp_path, capsys):
         assert 0.0 <= row["accuracy"] <= 1.0 and row["held_out_fragments"] > 0
         assert -1.0 <= row["spearman_label_share"] <= 1.0
     assert "| 2 : 9 |" in (tmp_path / "label_study.md").read_text()
+    assert summary["localisation"] == "odometry"
+
+
+@pytest.mark.slow
+def test_study_with_perfect_localisation(tmp_path, capsys):
+    args = ["--out", str(tmp_path), "--maps", "4", "--per-map", "40", "--epochs", "1", "--workers", "2"]
+    args += ["--runs-per-level", "1", "--duration", "4", "--variant", "2:0", "--localisation", "perfect"]
+    label_study.main(args + ["--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["localisation"] == "perfect"
+    row = summary["variants"][0]
+    assert set(row["accuracy_by_noise"]) <= {f"{lv / 10:.1f}" for lv in range(11)}
+    assert "Localisation: perfect." in (tmp_path / "label_study.md").read_text()

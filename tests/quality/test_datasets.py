@@ -1,6 +1,8 @@
 """Dataset generation (benchmarks.datasets) and the shard format: splits by world, determinism, balance."""
 
 import json
+from dataclasses import replace
+from functools import partial
 
 import numpy as np
 import pytest
@@ -11,8 +13,10 @@ from benchmarks.datasets import (
     as_published,
     generate,
     plan_jobs,
+    robot_maps,
     rotate_pair,
 )
+from benchmarks.executors import run_all
 from mapping import ConfigError, OccupancyGrid
 from quality.dataset import DatasetError, load_split, manifest_sha256, read_manifest
 
@@ -47,6 +51,18 @@ def test_rotate_pair_keeps_map_and_truth_aligned():
     g = OccupancyGrid.from_trinary(data, 0.05)
     a, b = rotate_pair(g, g, 0.7)
     assert a.spec == b.spec and np.array_equal(a.logodds, b.logodds)
+
+
+def test_perfect_localisation_reaches_pool_workers_and_changes_only_the_poses():
+    job = replace(
+        plan_jobs(FragmentsConfig(maps=3, per_map=20), WORLDS)[0], noise_levels=(1.0, 1.0), duration_s=6.0
+    )
+    perfect = partial(robot_maps, perfect_localisation=True)
+    [(_, pooled)] = list(run_all(perfect, [job], workers=2))
+    here, drifting = perfect(job), robot_maps(job)
+    for a, b, c in zip(pooled, here, drifting, strict=True):
+        assert np.array_equal(a.grid.logodds, b.grid.logodds) and a.noise_level == c.noise_level == 1.0
+        assert not np.array_equal(a.grid.logodds, c.grid.logodds)
 
 
 @pytest.fixture(scope="module")

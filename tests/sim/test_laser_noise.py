@@ -181,3 +181,18 @@ def test_cast_many_is_cast_scan_by_scan():
     one = np.array([caster.cast(p, a, o) for p, a, o in zip(poses, angles, others, strict=True)])
     assert np.array_equal(many, one)
     assert np.isfinite(many).mean() > 0.5
+
+
+def test_perfect_localisation_keeps_scan_noise_and_makes_odometry_exact():
+    noisy = NoiseProfile.from_level(1.0)
+    perfect = noisy.with_perfect_localisation()
+    assert not perfect.is_zero and perfect.level == 1.0
+    assert perfect.range_sigma_m == noisy.range_sigma_m and perfect.dropout_prob == noisy.dropout_prob
+    start = Pose2(1.0, 2.0, 0.3)
+    odo = Odometry(perfect, np.random.default_rng(0), start)
+    true = start
+    for k in range(300):
+        true = true.compose(Pose2(0.04, 0.0, 0.05 * math.sin(k)))
+        odo.update(true)
+        assert not odo.maybe_jump(0.1)
+    assert np.allclose(odo.est, start.inverse().compose(true), atol=1e-9)
