@@ -29,23 +29,16 @@ from mapping import ConfigError, Pose2, wrap_angle
 #: Odometry is corrupted in steps of this many seconds (10 Hz).
 ODOM_PERIOD_S = 0.1
 
-_COMPONENTS = (
+#: The components that corrupt the scans.
+SCAN_COMPONENTS = (
     "range_sigma_m",
     "range_sigma_rel",
     "angle_sigma_rad",
     "dropout_prob",
     "dark_fraction",
     "spurious_prob",
-    "odom_alpha1",
-    "odom_alpha2",
-    "odom_alpha3",
-    "odom_alpha4",
-    "heading_bias_rad_per_m",
-    "jump_rate_hz",
-    "jump_sigma_m",
-    "jump_sigma_rad",
 )
-#: The components that corrupt the pose estimate (the rest corrupt the scans).
+#: The components that corrupt the pose estimate.
 POSE_COMPONENTS = (
     "odom_alpha1",
     "odom_alpha2",
@@ -56,6 +49,7 @@ POSE_COMPONENTS = (
     "jump_sigma_m",
     "jump_sigma_rad",
 )
+_COMPONENTS = SCAN_COMPONENTS + POSE_COMPONENTS
 
 #: Presets: component -> values at levels 0, 0.25, 0.5, 0.75 and 1 (interpolated linearly between).
 PRESET_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
