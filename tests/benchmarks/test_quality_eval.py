@@ -42,3 +42,17 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     assert set(real["turned_score_change"]) == {f"{d:g}" for d in quality_eval.TURNS_DEG}
     assert all(abs(v) < 1.0 for v in real["turned_score_change"].values())
     assert (tmp_path / real["heatmap"]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_held_out_maps_with_perfect_localisation_differ_only_where_there_is_drift():
+    from itertools import islice
+
+    def first_world(perfect):  # the first world at every noise level, one short run each
+        return list(islice(quality_eval.held_out_maps(1, 3.0, perfect_localisation=perfect), 11))
+
+    for (rec, grid, truth), (rec_p, grid_p, truth_p) in zip(
+        first_world(False), first_world(True), strict=True
+    ):
+        assert rec == rec_p and truth == truth_p
+        same = np.array_equal(grid.logodds, grid_p.logodds)
+        assert same == (rec["noise_level"] == 0.0), rec

@@ -53,7 +53,7 @@ def test_rotate_pair_keeps_map_and_truth_aligned():
     assert a.spec == b.spec and np.array_equal(a.logodds, b.logodds)
 
 
-def test_perfect_localisation_reaches_pool_workers_and_changes_only_the_poses():
+def test_perfect_localisation_reaches_pool_workers_and_changes_the_maps():
     job = replace(
         plan_jobs(FragmentsConfig(maps=3, per_map=20), WORLDS)[0], noise_levels=(1.0, 1.0), duration_s=6.0
     )
