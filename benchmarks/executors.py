@@ -11,6 +11,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from typing import TypeVar
 
 from mapping import ConfigError
@@ -34,6 +35,26 @@ def _init_worker() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
+
+
+@contextmanager
+def _one_thread() -> Iterator[None]:
+    """:func:`_init_worker` for one inline trial, then the caller's thread counts back.
+
+    The caller's own work (training, scoring between trials) must run with the
+    same threads whatever ``--workers`` is, or its floats would depend on it.
+    """
+    import cv2
+    import torch
+
+    torch_threads, cv2_threads = torch.get_num_threads(), cv2.getNumThreads()
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(torch_threads)
+        cv2.setNumThreads(cv2_threads)
 
 
 def check_executor(executor: str, address: str | None = None) -> None:
@@ -71,9 +92,10 @@ def run_all(
     if executor == "ray":
         yield from _run_ray(fn, items, workers=workers, address=address)
     elif workers == 1:
-        _init_worker()
         for item in items:
-            yield item, fn(item)
+            with _one_thread():
+                result = fn(item)
+            yield item, result
     else:
         yield from _run_pool(fn, items, workers=workers)
 

@@ -40,6 +40,29 @@ def test_local_pool_gives_the_same_results_as_inline():
     assert inline == pooled == {i: i * i for i in range(6)}
 
 
+def _torch_threads(_item) -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def test_inline_trials_get_one_thread_and_the_caller_keeps_its_own():
+    # The caller trains and scores between and after trials; its floats must not depend on --workers.
+    torch = pytest.importorskip("torch")
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        seen_between = []
+        for _, trial_threads in run_all(_torch_threads, range(3), workers=1):
+            assert trial_threads == 1
+            seen_between.append(torch.get_num_threads())
+        assert seen_between == [2, 2, 2]
+        assert torch.get_num_threads() == 2
+        assert dict(run_all(_torch_threads, range(2), workers=2)) == {0: 1, 1: 1}
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_executor_errors():
     with pytest.raises(ConfigError, match="unknown executor"):
         check_executor("dask")
