@@ -6,9 +6,10 @@ and never used for training) over every world id and the noise levels 0, 0.1,
 ..., 1, then reports:
 
 1. fragment accuracy of the model against the auto-labels on those maps,
-   overall and per noise level (with the balanced accuracy, the mean of the
-   two classes' recalls, since the classes are not even), and against labels
-   made *without* the local alignment search (the effect of that choice);
+   overall, per noise level and per band of ψ_loc (with the balanced accuracy,
+   the mean of the two classes' recalls, since the classes are not even), and
+   against labels made *without* the local alignment search (the effect of
+   that choice);
 2. the Spearman correlation between the map score and ψ against the truth
    (masked to what the map observed, as the labels are; the unmasked figure too);
 3. the same correlation for each no-reference baseline (:mod:`quality.baselines`);
@@ -57,6 +58,9 @@ REAL_MAPS = Path(
 )
 #: Arbitrary turns (degrees) whose effect on each real map's score is reported.
 TURNS_DEG = (17.0, 45.0, 120.0)
+#: Upper edges (cells) of the ψ_loc bands whose accuracy is reported; the label threshold is one.
+#: Errors far from the threshold are fragments whose label the view cannot show, not near misses.
+PSI_BAND_EDGES_CELLS = (0.5, 1.0, LabelConfig().good_psi_cells, 2.0, 3.0, 5.0, 10.0)
 #: Maps in the real-map folder without a YAML, with the resolution their source gives.
 BARE_IMAGES_M = {"willow_garage/willow-full.pgm": 0.1}
 
@@ -100,6 +104,8 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
     lab = label_fragments(g, t, report.positions)
     lab_no_search = label_fragments(g, t, report.positions, NO_SEARCH)
     pred = report.fragment_good >= 0.5
+    band = np.searchsorted(PSI_BAND_EDGES_CELLS, lab.psi_local, side="left")  # (lower, upper]
+    n_bands = len(PSI_BAND_EDGES_CELLS) + 1
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
     return {
         "score": report.score,
@@ -113,6 +119,9 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
         "correct_no_search": int((pred == lab_no_search.good).sum()),
         "good_labels": int(lab.good.sum()),
         "good_labels_no_search": int(lab_no_search.good.sum()),
+        "psi_band_fragments": np.bincount(band, minlength=n_bands).tolist(),
+        "psi_band_correct": np.bincount(band, pred == lab.good, n_bands).astype(int).tolist(),
+        "psi_band_p_good_sum": np.bincount(band, report.fragment_good, n_bands).tolist(),
     }
 
 
@@ -122,6 +131,26 @@ def balanced_accuracy(rows: list[dict]) -> float:
     poor = sum(r["fragments"] for r in rows) - good
     correct_poor = sum(r["correct"] - r["correct_good"] for r in rows)
     return 0.5 * (sum(r["correct_good"] for r in rows) / max(good, 1) + correct_poor / max(poor, 1))
+
+
+_BAND_KEYS = ("psi_band_fragments", "psi_band_correct", "psi_band_p_good_sum")
+
+
+def accuracy_by_psi_band(rows: list[dict]) -> list[dict]:
+    """Fragments, accuracy and mean P(good) per ψ_loc band, over all held-out maps."""
+    n, correct, p_sum = (np.sum([r[k] for r in rows], axis=0) for k in _BAND_KEYS)
+    lower = (0.0, *PSI_BAND_EDGES_CELLS)
+    upper = (*PSI_BAND_EDGES_CELLS, math.inf)
+    return [
+        {
+            "psi_local_cells": f"({lo:g}, {hi:g}]" if lo else f"[0, {hi:g}]",
+            "label": "good" if hi <= LabelConfig().good_psi_cells else "poor",
+            "fragments": int(k),
+            "accuracy": float(c / k) if k else None,
+            "mean_p_good": float(p / k) if k else None,
+        }
+        for lo, hi, k, c, p in zip(lower, upper, n, correct, p_sum, strict=True)
+    ]
 
 
 def spearman(x, y) -> float:
@@ -194,6 +223,14 @@ def markdown(summary: dict) -> str:
             f"| {lv} | {d['fragments']} | {d['accuracy']:.3f} | {d['good_share']:.3f} "
             f"| {d['good_share_no_search']:.3f} |"
         )
+    lines += [
+        "",
+        "| ψ_loc (cells) | label | fragments | accuracy | mean P(good) |",
+        "|---|---|---|---|---|",
+    ]
+    for b in s["accuracy_by_psi_local"]:
+        cells = ["n/a" if b[k] is None else f"{b[k]:.3f}" for k in ("accuracy", "mean_p_good")]
+        lines.append(f"| {b['psi_local_cells']} | {b['label']} | {b['fragments']} | {' | '.join(cells)} |")
     lines += [
         "",
         "## 2-3. Spearman correlation with ψ over held-out maps",
@@ -295,6 +332,7 @@ def main(argv: list[str] | None = None) -> None:
         "balanced_accuracy": balanced_accuracy(rows),
         "fragment_accuracy_no_search": sum(r["correct_no_search"] for r in rows) / max(n_frag, 1),
         "per_noise_level": per_level,
+        "accuracy_by_psi_local": accuracy_by_psi_band(rows),
         "spearman": corr,
         "cnn_beats_every_baseline": all(
             abs(corr["CNN score"]["psi"]) > abs(d["psi"]) for k, d in corr.items() if not k.startswith("CNN")

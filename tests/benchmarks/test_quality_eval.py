@@ -26,6 +26,14 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     assert 0.0 <= summary["balanced_accuracy"] <= 1.0 and 0.0 <= summary["fragment_accuracy"] <= 1.0
     correct = sum(r["correct"] for r in report["held_out"])
     assert summary["fragment_accuracy"] == pytest.approx(correct / n)
+    bands = summary["accuracy_by_psi_local"]
+    assert len(bands) == len(quality_eval.PSI_BAND_EDGES_CELLS) + 1
+    assert sum(b["fragments"] for b in bands) == n
+    assert sum(b["fragments"] * (b["accuracy"] or 0.0) for b in bands) == pytest.approx(correct)
+    # Bands up to the threshold hold the good labels, the rest the poor ones.
+    good = sum(b["fragments"] for b in bands if b["label"] == "good")
+    assert good == sum(r["good_labels"] for r in report["held_out"])
+    assert bands[0]["psi_local_cells"] == "[0, 0.5]" and bands[-1]["psi_local_cells"] == "(10, inf]"
     assert set(summary["spearman"]) == {
         "CNN score",
         "CNN, own lattice only (the seed's score)",
