@@ -38,7 +38,7 @@ from scipy.stats import spearmanr
 
 from benchmarks.datasets import FragmentsConfig, plan_jobs, robot_maps
 from benchmarks.executors import run_all
-from benchmarks.quality_eval import held_out_maps, observed_mask
+from benchmarks.quality_eval import accuracy_by_psi_band, held_out_maps, observed_mask, psi_band_counts
 from mapping import ConfigError, atomic_write_bytes, check_writable_dir
 from quality import LabelConfig, label_fragments, picture_distance, score
 from quality.dataset import FragmentSet
@@ -112,13 +112,14 @@ def study_variant(config: LabelConfig, train_maps, val_maps, held_out, args) -> 
     train_set, val_set = fragment_set(train_maps, config), fragment_set(val_maps, config)
     result = train(train_set, val_set, TrainConfig(epochs=args.epochs, seed=0, device="cpu"))
     model = QualityModel(result.net)
-    pred, good, noise, scores, shares, psis = [], [], [], [], [], []
+    pred, good, noise, scores, shares, psis, bands = [], [], [], [], [], [], []
     for rec, g_model, t_model, grid, truth in held_out:
         rep = score(grid, model=model)
         if rep.score is None:  # no qualifying fragment
             continue
         lab = label_fragments(g_model, t_model, rep.positions, config)
         pred.append(rep.fragment_good >= 0.5)
+        bands.append(psi_band_counts(lab.psi_local, lab.good, rep.fragment_good))
         good.append(lab.good)
         noise.append(np.full(len(lab), rec["noise_level"]))
         scores.append(rep.score)
@@ -139,6 +140,7 @@ def study_variant(config: LabelConfig, train_maps, val_maps, held_out, args) -> 
         "majority_rate": float(max(g.mean(), 1 - g.mean())),
         "balanced_accuracy": float(0.5 * (p[g].mean() + (~p[~g]).mean())),
         "accuracy_by_noise": {f"{lv:.1f}": float((p == g)[n == lv].mean()) for lv in np.unique(n)},
+        "accuracy_by_psi_local": accuracy_by_psi_band(bands),
         "spearman_score": float(spearmanr(scores, psis).statistic),
         "spearman_label_share": float(spearmanr(shares, psis).statistic),
     }
@@ -169,6 +171,18 @@ def markdown(summary: dict) -> str:
             f"| {r['balanced_accuracy']:.3f} | {r['spearman_score']:+.3f} | {r['spearman_label_share']:+.3f} "
             f"| {big_txt} |"
         )
+    bands = [b["psi_local_cells"] for b in summary["variants"][0]["accuracy_by_psi_local"]]
+    lines += [
+        "",
+        "Accuracy per band of ψ_loc (cells; good up to the threshold, poor above):",
+        "",
+        "| search | " + " | ".join(bands) + " |",
+        "|---" * (len(bands) + 1) + "|",
+    ]
+    for r in summary["variants"]:
+        c = r["label_config"]
+        acc = ["n/a" if b["accuracy"] is None else f"{b['accuracy']:.3f}" for b in r["accuracy_by_psi_local"]]
+        lines.append(f"| {c['max_shift_cells']} : {c['max_turn_deg']:g} | " + " | ".join(acc) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -104,8 +104,6 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
     lab = label_fragments(g, t, report.positions)
     lab_no_search = label_fragments(g, t, report.positions, NO_SEARCH)
     pred = report.fragment_good >= 0.5
-    band = np.searchsorted(PSI_BAND_EDGES_CELLS, lab.psi_local, side="left")  # (lower, upper]
-    n_bands = len(PSI_BAND_EDGES_CELLS) + 1
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
     return {
         "score": report.score,
@@ -119,9 +117,7 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
         "correct_no_search": int((pred == lab_no_search.good).sum()),
         "good_labels": int(lab.good.sum()),
         "good_labels_no_search": int(lab_no_search.good.sum()),
-        "psi_band_fragments": np.bincount(band, minlength=n_bands).tolist(),
-        "psi_band_correct": np.bincount(band, pred == lab.good, n_bands).astype(int).tolist(),
-        "psi_band_p_good_sum": np.bincount(band, report.fragment_good, n_bands).tolist(),
+        **psi_band_counts(lab.psi_local, lab.good, report.fragment_good),
     }
 
 
@@ -136,9 +132,20 @@ def balanced_accuracy(rows: list[dict]) -> float:
 _BAND_KEYS = ("psi_band_fragments", "psi_band_correct", "psi_band_p_good_sum")
 
 
-def accuracy_by_psi_band(rows: list[dict]) -> list[dict]:
-    """Fragments, accuracy and mean P(good) per ψ_loc band, over all held-out maps."""
-    n, correct, p_sum = (np.sum([r[k] for r in rows], axis=0) for k in _BAND_KEYS)
+def psi_band_counts(psi_local: np.ndarray, good: np.ndarray, p_good: np.ndarray) -> dict[str, list]:
+    """One map's fragments, correct judgements (P(good) >= 0.5 against ``good``), summed P(good), per band."""
+    band = np.searchsorted(PSI_BAND_EDGES_CELLS, psi_local, side="left")  # (lower, upper]
+    n = len(PSI_BAND_EDGES_CELLS) + 1
+    return {
+        "psi_band_fragments": np.bincount(band, minlength=n).tolist(),
+        "psi_band_correct": np.bincount(band[(p_good >= 0.5) == good], minlength=n).tolist(),
+        "psi_band_p_good_sum": np.bincount(band, p_good, n).tolist(),
+    }
+
+
+def accuracy_by_psi_band(maps: list[dict]) -> list[dict]:
+    """Fragments, accuracy and mean P(good) per ψ_loc band, from :func:`psi_band_counts` of every map."""
+    n, correct, p_sum = (np.sum([m[k] for m in maps], axis=0) for k in _BAND_KEYS)
     lower = (0.0, *PSI_BAND_EDGES_CELLS)
     upper = (*PSI_BAND_EDGES_CELLS, math.inf)
     return [

@@ -29,7 +29,12 @@ def test_study_on_a_tiny_set(tmp_path, capsys):
     for row in summary["variants"]:
         assert 0.0 <= row["accuracy"] <= 1.0 and row["held_out_fragments"] > 0
         assert -1.0 <= row["spearman_label_share"] <= 1.0
-    assert "| 2 : 9 |" in (tmp_path / "label_study.md").read_text()
+        bands = row["accuracy_by_psi_local"]
+        assert sum(b["fragments"] for b in bands) == row["held_out_fragments"]
+        correct = sum(b["fragments"] * (b["accuracy"] or 0.0) for b in bands)
+        assert correct == pytest.approx(row["accuracy"] * row["held_out_fragments"])
+    report = (tmp_path / "label_study.md").read_text()
+    assert "| 2 : 9 |" in report and "| search | [0, 0.5] | (0.5, 1] |" in report
     assert summary["localisation"] == "odometry"
 
 
