@@ -136,11 +136,12 @@ def psi_band_counts(psi_local: np.ndarray, good: np.ndarray, p_good: np.ndarray)
     """One map's fragments, correct judgements (P(good) >= 0.5 against ``good``), summed P(good), per band."""
     band = np.searchsorted(PSI_BAND_EDGES_CELLS, psi_local, side="left")  # (lower, upper]
     n = len(PSI_BAND_EDGES_CELLS) + 1
-    return {
-        "psi_band_fragments": np.bincount(band, minlength=n).tolist(),
-        "psi_band_correct": np.bincount(band[(p_good >= 0.5) == good], minlength=n).tolist(),
-        "psi_band_p_good_sum": np.bincount(band, p_good, n).tolist(),
-    }
+    counts = (
+        np.bincount(band, minlength=n),
+        np.bincount(band[(p_good >= 0.5) == good], minlength=n),
+        np.bincount(band, p_good, n),
+    )
+    return {key: c.tolist() for key, c in zip(_BAND_KEYS, counts, strict=True)}
 
 
 def accuracy_by_psi_band(maps: list[dict]) -> list[dict]:
