@@ -33,8 +33,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-import scipy.fft
-import scipy.optimize
 
 from mapping import (
     GridmergeError,
@@ -306,6 +304,8 @@ _W_OCC, _W_CONFLICT, _W_FREE = 1.0, 1.0, 0.02
 
 def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float) -> list[tuple[float, Pose2]]:
     """Every rotation at ``res_m``, every translation by FFT; the best pose per rotation peak."""
+    import scipy.fft  # 0.1-0.2 s to import: only when an alignment is estimated
+
     ca = resample_onto(a, union_canvas([a.spec], resolution_m=res_m))
     angles = np.arange(0.0, 2 * math.pi, SWEEP_STEP_RAD)
     rots = [Pose2(0.0, 0.0, float(t)) for t in angles]
@@ -390,6 +390,8 @@ def _refine(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> Pose2:
         return float(
             sample(a, dist_a, _apply(p, pts_b)).mean() + sample(b, dist_b, _apply(p.inverse(), pts_a)).mean()
         )
+
+    import scipy.optimize  # 0.5-0.9 s to import: only when an estimate is refined
 
     res_opt = scipy.optimize.minimize(
         cost, np.zeros(3), method="Powell", options={"xtol": 1e-3, "ftol": 1e-7}

@@ -1,6 +1,6 @@
 """Labelled-fragment datasets on disk: ``.npz`` shards plus a ``manifest.json``.
 
-``benchmarks.datasets`` (orchestration: simulate, then label) writes them;
+``benchmarks.data.fragments`` (orchestration: simulate, then label) writes them;
 training reads them. A shard holds one split's fragments as arrays; the
 manifest lists the shards of each split with its worlds, counts and label
 balance. The manifest's SHA-256 identifies a dataset in a model checkpoint.

@@ -37,6 +37,8 @@ VIEW_OFFSET = (FRAGMENT_CELLS - RECEPTIVE_CELLS) // 2
 #: Every map is judged at this resolution, so that a fragment always spans
 #: 32 x 0.05 = 1.6 m of the world whatever the map's own resolution.
 MODEL_RESOLUTION_M = 0.05
+#: Lattice outputs per tile side in :func:`quality.net.dense_good_prob` (bounds its memory).
+TILE_OUTPUTS = 96
 
 
 @dataclass(frozen=True)

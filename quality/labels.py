@@ -47,7 +47,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import fft as sfft
 
 from mapping import ConfigError, GridMismatchError, OccupancyGrid
 from quality.fragments import (
@@ -161,13 +160,17 @@ class _Correlator:
     """
 
     def __init__(self, side: int, shifts: int) -> None:
-        self.side, self.shifts = side, shifts
+        from scipy import fft as sfft  # 0.1-0.2 s to import: only once labels are made
+
+        self.side, self.shifts, self._fft = side, shifts, sfft
 
     def spectrum(self, a: np.ndarray) -> np.ndarray:
-        return sfft.rfft2(a, s=(self.side, self.side), axes=(-2, -1))
+        return self._fft.rfft2(a, s=(self.side, self.side), axes=(-2, -1))
 
     def __call__(self, patch_spectrum: np.ndarray, template_spectrum: np.ndarray) -> np.ndarray:
-        full = sfft.irfft2(patch_spectrum * template_spectrum.conj(), s=(self.side, self.side), axes=(-2, -1))
+        full = self._fft.irfft2(
+            patch_spectrum * template_spectrum.conj(), s=(self.side, self.side), axes=(-2, -1)
+        )
         return full[:, : self.shifts, : self.shifts]
 
 

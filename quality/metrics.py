@@ -105,3 +105,16 @@ def acceptance_index(grid_a: OccupancyGrid, grid_b: OccupancyGrid) -> float:
     agr = int((grid_a.occupied & grid_b.occupied).sum() + (grid_a.free & grid_b.free).sum())
     dis = int((grid_a.occupied & grid_b.free).sum() + (grid_a.free & grid_b.occupied).sum())
     return agr / (agr + dis) if agr + dis else 0.0
+
+
+def balanced_accuracy(confusion) -> float:
+    """The mean of the classes' recalls, from a confusion matrix (rows true, columns predicted).
+
+    The classes are not even (most fragments of good maps are good), so plain
+    accuracy rewards predicting the majority; a class without fragments counts 0.
+
+    >>> balanced_accuracy([[8, 2], [0, 90]])
+    0.9
+    """
+    c = np.asarray(confusion, np.float64)
+    return float((np.diag(c) / np.maximum(c.sum(axis=1), 1)).mean())

@@ -15,12 +15,16 @@ import functools
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from mapping import GridmergeError, atomic_write_bytes
 from quality.fragments import MODEL_RESOLUTION_M
-from quality.net import ARCHITECTURE, QualityNet
+
+if TYPE_CHECKING:
+    from quality.net import QualityNet
+
+# torch and quality.net (1-2 s to import) are imported by the functions that touch a network,
+# so that the commands that never do (info, metric, merge with naive or max) start at once.
 
 #: The model that ships with the package (``score`` uses it when given none).
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "models" / "default.pt"
@@ -45,6 +49,8 @@ class QualityModel:
 
 def checkpoint_dict(net: QualityNet, *, resolution_m: float = MODEL_RESOLUTION_M, **meta) -> dict:
     """The checkpoint of ``net``: weights, architecture, resolution and the ``meta`` fields given."""
+    from quality.net import ARCHITECTURE
+
     return {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
@@ -57,6 +63,8 @@ def checkpoint_dict(net: QualityNet, *, resolution_m: float = MODEL_RESOLUTION_M
 
 def save_checkpoint(path: str | Path, net: QualityNet, **meta) -> Path:
     """Write ``net``'s checkpoint to ``path`` atomically (see :func:`checkpoint_dict`)."""
+    import torch
+
     buf = io.BytesIO()
     torch.save(checkpoint_dict(net, **meta), buf)
     atomic_write_bytes(path, buf.getvalue())
@@ -65,6 +73,8 @@ def save_checkpoint(path: str | Path, net: QualityNet, **meta) -> Path:
 
 def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityModel:
     """Build a :class:`QualityModel` from a loaded checkpoint dict, checking what it claims."""
+    from quality.net import ARCHITECTURE, QualityNet
+
     where = {"path": path}
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ModelError("not a gridmerge QualityNet checkpoint (no 'format' marker)", **where)
@@ -95,6 +105,8 @@ def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityM
 
 def read_checkpoint(path: str | Path) -> dict:
     """Load a checkpoint file safely (``weights_only=True``); any failure is a :class:`ModelError`."""
+    import torch
+
     path = Path(path)
     if not path.is_file():
         raise ModelError("model file does not exist", path=path)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from quality.fragments import EVAL_STEP, FRAGMENT_CELLS, RECEPTIVE_CELLS, VIEW_OFFSET
+from quality.fragments import EVAL_STEP, FRAGMENT_CELLS, RECEPTIVE_CELLS, TILE_OUTPUTS, VIEW_OFFSET
 
 #: What a checkpoint must declare to be loaded into :class:`QualityNet`.
 ARCHITECTURE = {
@@ -44,8 +44,6 @@ ARCHITECTURE = {
     "classes": ["poor", "good"],
     "input": "2p-1",
 }
-#: Lattice outputs per tile side in :func:`dense_good_prob` (bounds its memory).
-TILE_OUTPUTS = 96
 
 
 def init_parameters(module: nn.Module, generator: torch.Generator) -> None:

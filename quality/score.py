@@ -33,6 +33,7 @@ from mapping import (
 from quality.fragments import (
     EVAL_STEP,
     FRAGMENT_CELLS,
+    TILE_OUTPUTS,
     lattice_positions,
     mean_or_nan,
     qualifying_windows,
@@ -41,7 +42,6 @@ from quality.fragments import (
     to_model_resolution,
 )
 from quality.model import QualityModel, load_model
-from quality.net import TILE_OUTPUTS, dense_good_prob
 
 #: Turns (degrees) of the views a map is judged through, each also in its 4
 #: quarter turns: 16 orientations 22.5 degrees apart, none the map's own.
@@ -108,6 +108,8 @@ def lattice_good(
     pos = lattice_positions(qualifying_windows(grid), EVAL_STEP)
     if not len(pos):
         return pos, np.zeros(0, np.float32)
+    from quality.net import dense_good_prob  # torch: only once a map is judged
+
     dense = dense_good_prob(model.net, grid.prob, tile_outputs=tile_outputs)
     return pos, dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
 

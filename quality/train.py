@@ -12,7 +12,6 @@ those of the epoch with the lowest validation loss.
 from __future__ import annotations
 
 import copy
-import io
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -21,7 +20,9 @@ import torch
 from torch import nn
 
 from mapping import ConfigError
+from mapping.figures import png_bytes, pyplot
 from quality.dataset import FragmentSet
+from quality.metrics import balanced_accuracy
 from quality.net import QualityNet, encode
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -52,7 +53,7 @@ class TrainConfig:
 class TrainResult:
     """The best network (eval mode), the per-epoch history and the epoch it came from."""
 
-    net: QualityNet
+    net: nn.Module
     history: dict[str, list[float]] = field(default_factory=dict)
     best_epoch: int = 0
     config: dict = field(default_factory=dict)
@@ -100,6 +101,7 @@ def evaluate(
     return {
         "loss": loss_sum / n,
         "accuracy": float(np.trace(confusion)) / n,
+        "balanced_accuracy": balanced_accuracy(confusion),
         "confusion": confusion.tolist(),
         "fragments": len(data),
     }
@@ -110,10 +112,15 @@ def train(
     val_set: FragmentSet,
     config: TrainConfig = TrainConfig(),
     *,
+    net: nn.Module | None = None,
     on_step: Callable[[int], None] | None = None,
 ) -> TrainResult:
-    """Train a QualityNet; returns the weights of the epoch with the lowest validation loss.
+    """Train a network; returns the weights of the epoch with the lowest validation loss.
 
+    ``net`` is a QualityNet seeded from ``config.seed`` by default. Any other
+    network takes ``(N, 1, 32, 32)`` inputs, returns ``(N, 2)`` logits (poor,
+    good) and accepts ``generator=`` in its ``forward`` for its dropout, as
+    :class:`~quality.net.QualityNet` does; the caller initialises it.
     ``on_step(n)`` is called after every ``n`` batches (a progress bar hook).
     """
     if len(train_set) == 0 or len(val_set) == 0:
@@ -123,7 +130,7 @@ def train(
     device = resolve_device(config.device)
     gen = torch.Generator().manual_seed(config.seed)
     dropout_gen = torch.Generator(device=device).manual_seed(config.seed + 1)
-    net = QualityNet(generator=gen).to(device)
+    net = (QualityNet(generator=gen) if net is None else net).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     x_all = encode(train_set.x)[:, None].to(device)  # (N, 1, 32, 32)
     y_all = torch.from_numpy(train_set.y).to(device)
@@ -163,11 +170,7 @@ def train(
 
 def curves_png(history: dict[str, list[float]], best_epoch: int) -> bytes:
     """Training and validation loss and accuracy per epoch (like the seed's Figure 5), as PNG bytes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     epochs = np.arange(1, len(history["train_loss"]) + 1)
     fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(10, 4))
     for ax, key, title in ((ax_loss, "loss", "cross-entropy loss"), (ax_acc, "accuracy", "accuracy")):
@@ -178,7 +181,4 @@ def curves_png(history: dict[str, list[float]], best_epoch: int) -> bytes:
         ax.set_title(title)
         ax.legend()
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)

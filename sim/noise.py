@@ -119,7 +119,7 @@ class NoiseProfile:
     def with_perfect_localisation(self) -> NoiseProfile:
         """The same scan noise with exact poses: no odometry drift, no pose jumps (``level`` kept).
 
-        What a robot whose SLAM never drifts would map; ``benchmarks.label_study``
+        What a robot whose SLAM never drifts would map; ``benchmarks.eval.labels``
         uses it to measure how much of the label's difficulty drift causes.
 
         >>> p = NoiseProfile.from_level(0.5).with_perfect_localisation()

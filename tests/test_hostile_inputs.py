@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks.app import main
+from benchmarks.cli import main
 from mapping.io import encode_pgm
 
 

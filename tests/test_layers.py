@@ -54,6 +54,32 @@ def test_imports_point_down(layer, path):
         assert lib not in roots or layer in owners, f"{path.relative_to(REPO)} imports {lib}"
 
 
+#: Inside ``benchmarks``: which rooms each room may use (the CLI sits on top; ``seeds.py`` serves all).
+ROOMS = {"bench": set(), "data": {"bench"}, "eval": {"bench", "data"}, "perf": {"bench", "data", "eval"}}
+ROOMS["cli"] = set(ROOMS)
+
+
+def imported_rooms(path: Path) -> set[str]:
+    """The ``benchmarks`` subpackages a module imports (``benchmarks.X...`` -> ``X``)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return {n.split(".")[1] for n in names if n.startswith("benchmarks.") and n.count(".") >= 1} & set(ROOMS)
+
+
+BENCH_MODULES = [p for layer, p in MODULES if layer == "benchmarks" and p.parent.name in ROOMS]
+
+
+@pytest.mark.parametrize("path", BENCH_MODULES, ids=[str(p.relative_to(REPO)) for p in BENCH_MODULES])
+def test_benchmark_rooms_import_one_way(path):
+    room = path.parent.name
+    beside = imported_rooms(path) - ROOMS[room] - {room}
+    assert not beside, f"{path.relative_to(REPO)} ({room}/) imports {sorted(beside)}"
+
+
 def test_rerun_only_in_the_recording_module():
     users = [p.relative_to(REPO) for _, p in MODULES if "rerun" in imported_roots(p)]
     assert all(p.name == "recording.py" for p in users), users
@@ -61,5 +87,6 @@ def test_rerun_only_in_the_recording_module():
 
 def test_the_checker_sees_function_level_imports(tmp_path):
     src = tmp_path / "m.py"
-    src.write_text("def f():\n    from merge import rules\n    import torch.nn\n")
-    assert imported_roots(src) == {"merge", "torch"}
+    src.write_text("def f():\n    from merge import rules\n    import torch.nn\n    import benchmarks.cli.app\n")
+    assert imported_roots(src) == {"merge", "torch", "benchmarks"}
+    assert imported_rooms(src) == {"cli"}

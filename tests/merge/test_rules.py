@@ -153,7 +153,7 @@ def test_cli_defaults_are_the_rule_defaults():
     """`gridmerge merge` spells its defaults out (to keep --help free of torch); they must match."""
     import inspect
 
-    from benchmarks.commands.merge import merge
+    from benchmarks.cli.merge import merge
 
     params = inspect.signature(merge).parameters
     for name in ("sharpness", "occupied_share", "reject_below"):

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from benchmarks.quality_eval import TURNS_DEG
+from benchmarks.eval.quality import TURNS_DEG
 from mapping import OccupancyGrid, resample, turned, write_map
 from quality import QualityReport, load_model, score, true_region_quality
 from quality.score import heatmap_rgb, write_heatmap

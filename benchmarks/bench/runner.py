@@ -1,0 +1,130 @@
+"""The merge benchmark: expand a preset into trials, run them anywhere, tabulate, plot, record.
+
+A trial is simulate -> score every robot map with the default model -> merge
+with every rule -> judge each merge against the truth (:mod:`benchmarks.bench.trial`).
+This module is the orchestration around it: resumable results
+(:class:`benchmarks.bench.results.ResultStore`), the summary, the figures, and the
+rerun recording, which is built at the end from the per-trial snapshots kept
+in ``DIR/record/`` so that a resumed run still records its first trials.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from benchmarks.bench.executors import check_executor, run_all
+from benchmarks.bench.plots import plot_psi_vs_gap, plot_weighted_vs_oracle
+from benchmarks.bench.results import ResultStore, read_rows
+from benchmarks.bench.scenarios import expand, get_preset, get_scenario
+from benchmarks.bench.summary import summarise, to_markdown
+from benchmarks.bench.trial import load_snapshot, run_trial
+from mapping import ConfigError, atomic_write_bytes, check_writable_dir
+
+DEFAULT_OUT = Path("gridmerge-results")
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What the results depend on (saved as ``bench.json``; a resume must match it)."""
+
+    preset: str = "quick"
+    seed: int = 0
+    scenarios: tuple[str, ...] | None = None
+    estimate: bool = False
+    record_trials: int = 3
+
+    def __post_init__(self) -> None:
+        get_preset(self.preset)
+        for s in self.scenarios or ():
+            get_scenario(s)
+        if self.seed < 0:
+            raise ConfigError(f"--seed must be >= 0, got {self.seed}")
+        if self.record_trials < 0:
+            raise ConfigError(f"--record-trials must be >= 0, got {self.record_trials}")
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["scenarios"] = list(self.scenarios) if self.scenarios else None
+        return d
+
+
+@dataclass
+class BenchOutcome:
+    out_dir: Path
+    summary_md: str
+    ran: int
+    skipped: int
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def run_bench(
+    cfg: BenchConfig,
+    out_dir: Path = DEFAULT_OUT,
+    *,
+    executor: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    rrd: Path | None = None,
+    fresh: bool = False,
+    progress: Callable[[int], None] | None = None,
+    total: Callable[[int], None] | None = None,
+) -> BenchOutcome:
+    """Run (or resume) a benchmark into ``out_dir``; every check happens before any work."""
+    check_executor(executor, address)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    out_dir = check_writable_dir(out_dir)
+    if rrd is not None:
+        check_writable_dir(Path(rrd).parent)
+    if fresh:
+        for name in ("trials.csv", "bench.json", "summary.md"):
+            (out_dir / name).unlink(missing_ok=True)
+        shutil.rmtree(out_dir / "record", ignore_errors=True)
+    specs = expand(
+        get_preset(cfg.preset),
+        master_seed=cfg.seed,
+        scenarios=cfg.scenarios,
+        options={"estimate": cfg.estimate},
+    )
+    store = ResultStore(out_dir, cfg.as_dict())
+    record_dir = out_dir / "record"
+    recorded = {s.key for s in specs[: cfg.record_trials]} if rrd is not None else set()
+    todo = [
+        replace(
+            s, options={**s.options, "snapshot": str(_snapshot(record_dir, s)) if s.key in recorded else None}
+        )
+        for s in specs
+        if s.key not in store.done or (s.key in recorded and not _snapshot(record_dir, s).exists())
+    ]
+    if total:
+        total(len(todo))
+    for spec, result in run_all(run_trial, todo, executor=executor, workers=workers, address=address):
+        if spec.key not in store.done:
+            store.add_trial(result)
+        if progress:
+            progress(1)
+    rows = read_rows(store.csv_path)
+    summary = summarise(rows)
+    header = (
+        f"# gridmerge bench: preset `{cfg.preset}`, seed {cfg.seed}\n\n"
+        "ψ is the picture distance to the true map over the cells at least one input observed "
+        "(cells; lower is better). Transforms: " + ("estimated from the maps." if cfg.estimate else "true.")
+    )
+    md = to_markdown(summary, header=header)
+    files = {"trials": store.csv_path, "summary": out_dir / "summary.md"}
+    atomic_write_bytes(files["summary"], md.encode("utf-8"))
+    files["plot_gap"] = plot_psi_vs_gap(rows, out_dir / "psi_vs_noise_gap.png")
+    files["plot_oracle"] = plot_weighted_vs_oracle(rows, out_dir / "weighted_vs_oracle.png")
+    if rrd is not None:
+        from benchmarks.bench.recording import record_bench
+
+        snaps = [load_snapshot(_snapshot(record_dir, s)) for s in specs if s.key in recorded]
+        files["recording"] = record_bench(Path(rrd), snaps)
+    return BenchOutcome(out_dir, md, ran=len(todo), skipped=len(specs) - len(todo), files=files)
+
+
+def _snapshot(record_dir: Path, spec) -> Path:
+    return record_dir / f"trial_{spec.index:05d}.npz"

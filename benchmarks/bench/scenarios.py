@@ -1,0 +1,156 @@
+"""The benchmark's scenario registry and presets, and the expansion of a preset into trials.
+
+A scenario (versioned id) fixes the team: how many robots and which noise
+levels they get. A preset fixes the size of the sweep: which scenarios, how
+many trials per scenario and world, and how long each robot explores. Every
+trial's seeds are drawn from one master seed through ``SeedSequence``, in the
+parent, before any work is dispatched, so results do not depend on the
+executor or on scheduling.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from benchmarks.seeds import EVAL_SEED_MIN
+from mapping import ConfigError
+
+WORLDS = ("office-v0", "warehouse-v0", "cave-v0")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A team of robots: noise levels to cycle through, one tuple per trial."""
+
+    id: str
+    description: str
+    noise_sets: tuple[tuple[float, ...], ...]
+    worlds: tuple[str, ...] = WORLDS
+
+    @property
+    def robots(self) -> int:
+        return len(self.noise_sets[0])
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.id: s
+    for s in (
+        Scenario(
+            "hetero-pair-v0",
+            "two robots of very different noise levels",
+            ((0.1, 0.9), (0.0, 0.8), (0.2, 1.0), (0.9, 0.1)),
+        ),
+        Scenario(
+            "homo-pair-v0",
+            "two robots of similar noise levels",
+            ((0.3, 0.3), (0.5, 0.6), (0.2, 0.3), (0.6, 0.5)),
+        ),
+        Scenario(
+            "team4-v0",
+            "four robots of mixed noise levels",
+            ((0.1, 0.4, 0.7, 1.0), (0.9, 0.2, 0.6, 0.3), (0.0, 0.5, 1.0, 0.3)),
+        ),
+    )
+}
+
+
+@dataclass(frozen=True)
+class Preset:
+    """The size of a sweep."""
+
+    name: str
+    scenarios: tuple[str, ...]
+    trials_per_world: int
+    duration_s: float
+    worlds: tuple[str, ...] | None = None  # None: each scenario's own worlds
+
+
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        Preset("quick", tuple(SCENARIOS), trials_per_world=4, duration_s=40.0),
+        Preset("full", tuple(SCENARIOS), trials_per_world=40, duration_s=90.0),
+        # For tests and smoke checks: one scenario, one world, a few short trials.
+        Preset("smoke", ("hetero-pair-v0",), trials_per_world=3, duration_s=15.0, worlds=("office-v0",)),
+    )
+}
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial, fully determined: everything a worker needs, and a stable key."""
+
+    index: int
+    scenario: str
+    world: str
+    world_seed: int
+    seed: int
+    noise_levels: tuple[float, ...]
+    duration_s: float
+    options: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def key(self) -> str:
+        return f"{self.scenario}/{self.world}/{self.index}"
+
+
+def _unknown(kind: str, name: str, valid) -> ConfigError:
+    near = difflib.get_close_matches(name, list(valid), n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return ConfigError(f"unknown {kind} {name!r}{hint} valid: {', '.join(valid)}")
+
+
+def get_scenario(scenario_id: str) -> Scenario:
+    try:
+        return SCENARIOS[scenario_id]
+    except KeyError:
+        raise _unknown("scenario", scenario_id, SCENARIOS) from None
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise _unknown("preset", name, PRESETS) from None
+
+
+def expand(
+    preset: Preset, *, master_seed: int = 0, scenarios: tuple[str, ...] | None = None, options=None
+) -> list[TrialSpec]:
+    """All trials of a preset, in a fixed order, with seeds spawned from ``master_seed``.
+
+    >>> specs = expand(get_preset("smoke"), master_seed=7)
+    >>> [s.key for s in specs]
+    ['hetero-pair-v0/office-v0/0', 'hetero-pair-v0/office-v0/1', 'hetero-pair-v0/office-v0/2']
+    >>> specs == expand(get_preset("smoke"), master_seed=7)
+    True
+    """
+    chosen = [get_scenario(s) for s in (scenarios or preset.scenarios)]
+    plan = [
+        (sc, world, k)
+        for sc in chosen
+        for world in (preset.worlds or sc.worlds)
+        for k in range(preset.trials_per_world)
+    ]
+    children = np.random.SeedSequence(master_seed).spawn(len(plan))
+    specs = []
+    for index, ((sc, world, k), child) in enumerate(zip(plan, children, strict=True)):
+        # Benchmark worlds and robots use the evaluation seeds (>= EVAL_SEED_MIN), which
+        # no training data is ever generated from.
+        world_seed, seed = (EVAL_SEED_MIN + int(v) for v in child.generate_state(2) % EVAL_SEED_MIN)
+        specs.append(
+            TrialSpec(
+                index=index,
+                scenario=sc.id,
+                world=world,
+                world_seed=world_seed,
+                seed=seed,
+                noise_levels=sc.noise_sets[k % len(sc.noise_sets)],
+                duration_s=preset.duration_s,
+                options=dict(options or {}),
+            )
+        )
+    return specs

@@ -1,0 +1,141 @@
+"""One benchmark trial: simulate, score, merge with every rule, judge against the truth.
+
+The inputs of every rule are the robots' maps warped onto the truth's grid
+with their true transforms (or, with ``estimate``, with the transforms
+estimated from the maps: robot 0's true transform anchors the team, as it
+would be anchored by any one known pose). Every merge and every input is judged
+by ψ against the truth *masked to the cells that at least one input observed*,
+so unexplored space does not swamp the differences between rules; the
+unmasked ψ and ω are recorded too.
+
+With an estimated alignment that is refused (low confidence), the team is not
+merged: every rule's output is robot 0's map alone, which is what a careful
+system does, and ``omega`` records it honestly.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+
+import quality
+from benchmarks.bench.results import METHODS
+from benchmarks.bench.scenarios import TrialSpec
+from mapping import OccupancyGrid, Pose2, atomic_write_bytes, resample_onto
+from merge import AlignmentRefused, estimate_poses, merge_aligned
+from quality.metrics import acceptance_index, picture_distance
+from quality.score import heatmap_rgb
+from sim import SimConfig, run_simulation
+
+
+def _inputs(sim, estimate: bool) -> tuple[list[OccupancyGrid], bool]:
+    """The robot maps on the truth's grid, and whether the team could be aligned."""
+    if not estimate:
+        return [r.map_world for r in sim.robots], True
+    own = [r.map for r in sim.robots]
+    try:
+        rel, _ = estimate_poses(own, names=[r.name for r in sim.robots])
+    except AlignmentRefused:
+        return [sim.robots[0].map_world], False
+    anchor = sim.robots[0].map_to_world
+    return [resample_onto(g, sim.truth.spec, anchor.compose(p)) for g, p in zip(own, rel, strict=True)], True
+
+
+def run_trial(spec: TrialSpec) -> list[dict]:
+    """The trial's rows, one per merge rule (see :data:`benchmarks.bench.results.COLUMNS`)."""
+    t0 = time.perf_counter()
+    sim = run_simulation(
+        SimConfig(
+            world=spec.world,
+            world_seed=spec.world_seed,
+            robots=len(spec.noise_levels),
+            noise_levels=spec.noise_levels,
+            seed=spec.seed,
+            duration_s=spec.duration_s,
+        )
+    )
+    truth = sim.truth
+    inputs, aligned = _inputs(sim, bool(spec.options.get("estimate")))
+    reports = [quality.score(g) for g in inputs]
+    estimated = [r.region for r in reports]
+    true_q = [quality.true_region_quality(g, truth) for g in inputs]
+    observed = np.logical_or.reduce([g.known for g in inputs])
+    input_psi = [picture_distance(truth, g, mask=observed).psi_cells for g in inputs]
+    t_common = time.perf_counter() - t0
+
+    rows, merged = [], {}
+    for method in METHODS:
+        t1 = time.perf_counter()
+        if len(inputs) == 1:
+            grid = inputs[0]
+        else:
+            q = true_q if method == "oracle" else estimated
+            grid = merge_aligned(inputs, method, quality=q)[0]
+        masked = picture_distance(truth, grid, mask=observed)
+        full = picture_distance(truth, grid)
+        merged[method] = grid
+        rows.append(
+            {
+                "trial": spec.key,
+                "index": spec.index,
+                "scenario": spec.scenario,
+                "world": spec.world,
+                "world_seed": spec.world_seed,
+                "seed": spec.seed,
+                "noise_levels": ";".join(f"{v:g}" for v in spec.noise_levels),
+                "method": method,
+                "psi_masked_cells": repr(masked.psi_cells),
+                "psi_masked_m": repr(masked.psi_m),
+                "psi_cells": repr(full.psi_cells),
+                "psi_m": repr(full.psi_m),
+                "omega": repr(acceptance_index(truth, grid)),
+                "input_psi_masked_cells": ";".join(repr(v) for v in input_psi),
+                "input_quality": ";".join("" if r.score is None else repr(r.score) for r in reports),
+                "time_s": f"{t_common + time.perf_counter() - t1:.3f}",
+            }
+        )
+    snapshot = spec.options.get("snapshot")
+    if snapshot:
+        save_snapshot(Path(snapshot), spec, truth, inputs, reports, merged, rows)
+    return rows
+
+
+def save_snapshot(path: Path, spec: TrialSpec, truth, inputs, reports, merged, rows) -> None:
+    """What the recording shows of a trial, as one ``.npz`` (written atomically)."""
+    arrays = {
+        "truth": truth.logodds,
+        "resolution_m": np.float64(truth.resolution_m),
+        "origin": np.array(truth.origin, np.float64),
+        "key": np.array(spec.key),
+        "noise_levels": np.array(spec.noise_levels, np.float64),
+        "methods": np.array(list(merged)),
+        "psi": np.array([float(r["psi_masked_cells"]) for r in rows]),
+    }
+    for i, (g, rep) in enumerate(zip(inputs, reports, strict=True)):
+        arrays[f"input_{i}"] = g.logodds
+        arrays[f"heatmap_{i}"] = heatmap_rgb(g, rep.region)
+    for m, g in merged.items():
+        arrays[f"merged_{m}"] = g.logodds
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_snapshot(path: Path) -> dict:
+    """A trial snapshot as grids and arrays (see :func:`save_snapshot`)."""
+    with np.load(path) as z:
+        res, origin = float(z["resolution_m"]), Pose2(*z["origin"].tolist())
+        n = sum(1 for k in z.files if k.startswith("input_"))
+        grid = lambda a: OccupancyGrid(a, res, origin)  # noqa: E731
+        return {
+            "key": str(z["key"]),
+            "noise_levels": z["noise_levels"].tolist(),
+            "truth": grid(z["truth"]),
+            "inputs": [grid(z[f"input_{i}"]) for i in range(n)],
+            "heatmaps": [z[f"heatmap_{i}"] for i in range(n)],
+            "merged": {str(m): grid(z[f"merged_{m}"]) for m in z["methods"]},
+            "psi": dict(zip((str(m) for m in z["methods"]), z["psi"].tolist(), strict=True)),
+        }

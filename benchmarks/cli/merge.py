@@ -1,0 +1,201 @@
+"""``gridmerge merge``: align two or more maps (given or estimated) and merge them with one rule."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from benchmarks.cli.app import JsonOpt, MaxCellsOpt, ResolutionOpt, app, emit_json, load_user_map
+from mapping import DEFAULT_MAX_CELLS, ConfigError, MapValueError, OutputError, Pose2, check_writable_dir
+
+
+@app.command()
+def merge(
+    maps: Annotated[
+        list[Path], typer.Argument(help="Two or more ROS map YAMLs; the first sets the output frame.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Merged map YAML to write (its PGM goes beside it).")],
+    method: Annotated[
+        str, typer.Option("--method", help="naive | max | weighted | reject | oracle.")
+    ] = "weighted",
+    transform: Annotated[
+        Path | None,
+        typer.Option(
+            "--transform",
+            help='JSON {"x", "y", "yaw"} of B in A\'s frame (a list for more maps), or a simulate run.json.',
+        ),
+    ] = None,
+    estimate: Annotated[
+        bool, typer.Option("--estimate", help="Estimate the alignment from the maps.")
+    ] = False,
+    estimator: Annotated[
+        str, typer.Option("--estimator", help="sweep-v0 (default) | orb-v0 | sift-v0.")
+    ] = "sweep-v0",
+    min_confidence: Annotated[
+        float,
+        typer.Option("--min-confidence", min=0.0, max=1.0, help="Refuse (exit 3) estimates below this."),
+    ] = 0.7,
+    truth: Annotated[
+        Path | None,
+        typer.Option("--truth", help="True map (YAML), in A's frame or the run.json world; for oracle."),
+    ] = None,
+    sharpness: Annotated[float, typer.Option("--sharpness", help="k of the quality-weight softmax.")] = 10.0,
+    occupied_share: Annotated[
+        float, typer.Option("--occupied-share", help="Weight share that makes a cell occupied in the vote.")
+    ] = 0.15,
+    reject_below: Annotated[
+        float, typer.Option("--reject-below", help="Quality under which reject drops.")
+    ] = 0.2,
+    model: Annotated[
+        Path | None, typer.Option("--model", help="Quality model checkpoint (default: shipped).")
+    ] = None,
+    rrd: Annotated[
+        Path | None, typer.Option("--rrd", help="Rerun recording of the inputs and the merge.")
+    ] = None,
+    resolution: ResolutionOpt = None,
+    max_cells: MaxCellsOpt = DEFAULT_MAX_CELLS,
+    json_out: JsonOpt = False,
+) -> None:
+    """Merge maps into OUT.yaml (+ OUT.pgm) in the first map's frame.
+
+    Without --transform or --estimate the maps are placed by their YAML
+    origins. Estimated alignments below --min-confidence are refused with exit
+    code 3 and nothing is written. Inputs of different resolutions are
+    resampled to the finest.
+    """
+    from merge import RuleParams, get_rule, merge_maps, read_transforms
+    from merge.pipeline import is_run_document, run_map_to_world
+
+    if len(maps) < 2:
+        raise MapValueError(f"merge needs at least two maps, got {len(maps)}")
+    if transform is not None and estimate:
+        raise ConfigError("give --transform or --estimate, not both")
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise OutputError("the merged map must be a .yaml path", path=out)
+    rule = get_rule(method)
+    params = RuleParams(sharpness=sharpness, occupied_share=occupied_share, reject_below=reject_below)
+    if rule.quality == "true" and truth is None:
+        raise ConfigError(f"merge method {method!r} needs --truth")
+    check_writable_dir(out.parent if str(out.parent) else ".")
+    if rrd is not None:
+        check_writable_dir(rrd.parent if str(rrd.parent) else ".")
+    grids = [load_user_map(p, resolution_m=resolution, max_cells=max_cells) for p in maps]
+    poses = read_transforms(transform, [str(p) for p in maps]) if transform is not None else None
+    truth_grid = (
+        load_user_map(truth, resolution_m=resolution, max_cells=max_cells) if truth is not None else None
+    )
+    truth_pose = Pose2(0.0, 0.0, 0.0)
+    if (
+        truth_grid is not None
+        and transform is not None
+        and is_run_document(json.loads(transform.read_text()))
+    ):
+        # The truth of a simulate run is in the world; A's frame sits at map_to_world_A in it.
+        truth_pose = run_map_to_world(transform, [str(maps[0])])[0].inverse()
+    # Unique labels for the JSON, even when one file is given twice.
+    names = [str(p) if [str(q) for q in maps].count(str(p)) == 1 else f"{p}#{k}" for k, p in enumerate(maps)]
+    result = merge_maps(
+        grids,
+        rule.id,
+        poses=poses,
+        estimate_alignment=estimate,
+        estimator=estimator,
+        min_confidence=min_confidence,
+        truth=truth_grid,
+        truth_pose=truth_pose,
+        params=params,
+        model=model,
+        names=names,
+        max_cells=max_cells,
+    )
+    if any(result.resampled):
+        which = ", ".join(n for n, r in zip(names, result.resampled, strict=True) if r)
+        warnings.warn(f"resampled to the finest resolution, {result.resolution_m:g} m: {which}", stacklevel=1)
+    from mapping import write_map
+
+    write_map(result.grid, out)
+    if rrd is not None:
+        _record(rrd, names, grids, result)
+    summary = {
+        "out": str(out),
+        "method": result.method,
+        "transform": [list(p) for p in result.poses[1:]] if len(maps) > 2 else list(result.poses[1]),
+        "transforms": [list(p) for p in result.poses],
+        "estimated": estimate,
+        "estimator": estimator if estimate else None,
+        "confidence": result.confidence,
+        "alignments": [_alignment_json(a) for a in result.alignments[1:]] if estimate else None,
+        "input_quality": dict(zip(names, result.input_scores, strict=True)),
+        "shares": dict(zip(names, result.shares, strict=True)),
+        "resolution_m": result.resolution_m,
+        "resampled": [n for n, r in zip(names, result.resampled, strict=True) if r],
+        "shape": list(result.grid.shape),
+        "origin": list(result.grid.origin),
+        **({"rrd": str(rrd)} if rrd is not None else {}),
+    }
+    if truth_grid is not None:
+        summary["psi_vs_truth"] = _psi_vs_truth(truth_grid, truth_pose, result)
+    if json_out:
+        emit_json(summary)
+        return
+    typer.echo(f"merged {len(maps)} maps with {result.method} into {out} ({result.grid!r})")
+    for name, pose, share, q in zip(names, result.poses, result.shares, result.input_scores, strict=True):
+        qs = "-" if q is None else f"{q:.3f}"
+        typer.echo(
+            f"  {name}: pose ({pose.x:.3f}, {pose.y:.3f}, {pose.yaw:.4f}) share {share:.1%} quality {qs}"
+        )
+    if result.confidence is not None:
+        typer.echo(f"  alignment confidence {result.confidence:.3f}")
+    if "psi_vs_truth" in summary:
+        typer.echo(
+            f"  psi vs truth (observed cells) {summary['psi_vs_truth']['masked']['psi_cells']:.4f} cells"
+        )
+
+
+def _alignment_json(al) -> dict:
+    keep = ("inlier_ratio", "overlap_share", "ambiguity", "inliers", "conflicts")
+    return {"estimator": al.estimator, "confidence": al.confidence, **{k: al.details.get(k) for k in keep}}
+
+
+def _psi_vs_truth(truth_grid, truth_pose: Pose2, result) -> dict:
+    """ψ of the merge against the truth on the output grid, over the observed cells and over all."""
+    import numpy as np
+
+    from mapping import resample_onto
+    from quality import picture_distance
+
+    t = (
+        truth_grid
+        if truth_grid.spec == result.grid.spec
+        else resample_onto(truth_grid, result.grid.spec, truth_pose)
+    )
+    observed = np.any([g.known for g in result.aligned], axis=0)
+    return {
+        "masked": picture_distance(t, result.grid, mask=observed).as_dict(),
+        "unmasked": picture_distance(t, result.grid).as_dict(),
+    }
+
+
+def _record(path: Path, names: list[str], grids, result) -> None:
+    """Inputs in the output frame (each at its pose), their quality heatmaps, and the merged map.
+
+    Entity paths: ``merge/inputs/<k>`` (input k, placed by its pose),
+    ``merge/heatmaps/<k>`` (its CNN region quality, green good, red poor) and
+    ``merge/merged``.
+    """
+    import quality
+    from benchmarks.bench.recording import Recorder
+    from quality.score import heatmap_rgb
+
+    with Recorder(path, "gridmerge-merge") as rec:
+        for k, (name, g, pose) in enumerate(zip(names, grids, result.poses, strict=True)):
+            rec.log_grid(f"merge/inputs/{k}", g, pose=pose, static=True, opacity=0.5)
+            rec.log_text(f"merge/inputs/{k}/name", f"`{name}`")
+            rec.log_rgb(
+                f"merge/heatmaps/{k}", heatmap_rgb(g, quality.score(g).region), g, pose=pose, static=True
+            )
+        rec.log_grid("merge/merged", result.grid, static=True)

@@ -1,0 +1,1 @@
+"""Training-data generation: simulate maps, randomise them, label them with ``quality``'s pure functions."""

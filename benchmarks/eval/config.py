@@ -1,0 +1,91 @@
+"""The evaluation reports' settings: light, so that the CLI can show their defaults without torch."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mapping import ConfigError
+from quality.labels import LabelConfig
+
+DEFAULT_VARIANTS = ("2:0", "4:15", "12:15")
+LOCALISATIONS = ("odometry", "perfect")
+
+
+def parse_variant(text: str) -> LabelConfig:
+    """``"S:T"`` as the label config with an ``S``-cell shift and ``T``-degree turn search."""
+    try:
+        shift, turn = text.split(":")
+        return LabelConfig(max_shift_cells=int(shift), max_turn_deg=float(turn))
+    except ValueError:
+        raise ConfigError(
+            f"a label variant is SHIFT_CELLS:TURN_DEG, e.g. 2:0 or 4:15; got {text!r}"
+        ) from None
+
+
+@dataclass(frozen=True)
+class QualityEvalConfig:
+    """What the quality report depends on."""
+
+    runs_per_level: int = 1
+    duration_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.runs_per_level < 1 or not self.duration_s > 0:
+            raise ConfigError(
+                "runs_per_level must be >= 1 and duration_s > 0, "
+                f"got {self.runs_per_level=}, {self.duration_s=}"
+            )
+
+
+@dataclass(frozen=True)
+class LabelStudyConfig:
+    """What the label study depends on (saved in its JSON)."""
+
+    maps: int = 60
+    seed: int = 11
+    per_map: int = 300
+    epochs: int = 8
+    variants: tuple[str, ...] = DEFAULT_VARIANTS
+    runs_per_level: int = 2
+    duration_s: float = 60.0
+    localisation: str = "odometry"
+    big: bool = False
+    big_epochs: int = 4
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.localisation not in LOCALISATIONS:
+            raise ConfigError(f"localisation must be one of {LOCALISATIONS}, got {self.localisation!r}")
+        for name in ("epochs", "big_epochs", "runs_per_level", "workers"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {name}={getattr(self, name)!r}")
+        for v in self.variants:
+            parse_variant(v)
+
+    def command(self) -> str:
+        """The ``gridmerge eval labels`` command line that gives this config (defaults left out)."""
+        default = LabelStudyConfig()
+        flags = {
+            "maps": "--maps",
+            "seed": "--seed",
+            "per_map": "--per-map",
+            "epochs": "--epochs",
+            "runs_per_level": "--runs-per-level",
+            "duration_s": "--duration",
+            "localisation": "--localisation",
+            "big_epochs": "--big-epochs",
+            "workers": "--workers",
+        }
+        parts = ["gridmerge eval labels"]
+        parts += [
+            f"{flag} {getattr(self, k):g}"
+            if isinstance(getattr(self, k), float)
+            else f"{flag} {getattr(self, k)}"
+            for k, flag in flags.items()
+            if getattr(self, k) != getattr(default, k)
+        ]
+        if self.variants != default.variants:
+            parts += [f"--variant {v}" for v in self.variants]
+        if self.big:
+            parts.append("--big")
+        return " ".join(parts)

@@ -1,0 +1,356 @@
+"""The map-quality evaluation report: held-out worlds, rank correlation with ψ, baselines, real maps.
+
+``gridmerge eval quality [--out DIR] [--model M] [--runs-per-level K] [--json]``
+simulates held-out maps (world seeds >= 1,000,000, reserved for evaluation
+and never used for training) over every world id and the noise levels 0, 0.1,
+..., 1, then reports:
+
+1. fragment accuracy of the model against the auto-labels on those maps,
+   overall, per noise level and per band of ψ_loc (with the balanced accuracy,
+   the mean of the two classes' recalls, since the classes are not even), and
+   against labels made *without* the local alignment search (the effect of
+   that choice);
+2. the Spearman correlation between the map score and ψ against the truth
+   (masked to what the map observed, as the labels are; the unmasked figure too);
+3. the same correlation for each no-reference baseline (:mod:`quality.baselines`);
+4. the score and a heatmap of every map in ``../shared/real_maps``, and how
+   its score changes when the map is turned by :data:`TURNS_DEG` (nearest-cell
+   resampling, as ``tests/quality/test_score.py`` does; the issue's limit is 0.03).
+
+It writes ``DIR/report.md``, ``DIR/report.json``, a scatter plot of score
+against ψ and the heatmaps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from benchmarks.eval.config import QualityEvalConfig
+from benchmarks.seeds import EVAL_SEED_MIN
+from mapping import (
+    MapWarning,
+    OccupancyGrid,
+    atomic_write_bytes,
+    check_writable_dir,
+    read_image_map,
+    read_map,
+    turned,
+)
+from mapping.figures import png_bytes, pyplot
+from quality import LabelConfig, label_fragments, load_model, picture_distance, score, write_heatmap
+from quality.baselines import BASELINES
+from quality.fragments import to_model_resolution
+from quality.metrics import balanced_accuracy, l1_distance_to
+
+NOISE_LEVELS = tuple(round(0.1 * i, 1) for i in range(11))
+#: Labels without the local alignment search, to show what the search changes.
+NO_SEARCH = LabelConfig(max_shift_cells=0, max_turn_deg=0.0)
+REAL_MAPS = Path(
+    os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[1].parent / "shared" / "real_maps")
+)
+#: Arbitrary turns (degrees) whose effect on each real map's score is reported.
+TURNS_DEG = (17.0, 45.0, 120.0)
+#: Upper edges (cells) of the ψ_loc bands whose accuracy is reported; the label threshold is one.
+#: Errors far from the threshold are fragments whose label the view cannot show, not near misses.
+PSI_BAND_EDGES_CELLS = (0.5, 1.0, LabelConfig().good_psi_cells, 2.0, 3.0, 5.0, 10.0)
+#: Maps in the real-map folder without a YAML, with the resolution their source gives.
+BARE_IMAGES_M = {"willow_garage/willow-full.pgm": 0.1}
+
+
+def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisation: bool = False):
+    """Yield (record, map on the truth's grid, truth) for every held-out simulation.
+
+    ``perfect_localisation``: the levels' scan noise without their odometry drift and pose jumps.
+    """
+    from sim import NoiseProfile, SimConfig, run_simulation, world_ids
+
+    for w_i, world in enumerate(world_ids()):
+        for l_i, level in enumerate(NOISE_LEVELS):
+            for k in range(runs_per_level):
+                world_seed = EVAL_SEED_MIN + 1000 * w_i + 100 * k + l_i
+                cfg = SimConfig(
+                    world=world,
+                    world_seed=world_seed,
+                    robots=1,
+                    noise_levels=(level,),
+                    noise=(NoiseProfile.from_level(level).with_perfect_localisation(),)
+                    if perfect_localisation
+                    else None,
+                    seed=EVAL_SEED_MIN + world_seed,
+                    duration_s=duration_s,
+                )
+                result = run_simulation(cfg)
+                rec = {"world": world, "world_seed": world_seed, "sim_seed": cfg.seed, "noise_level": level}
+                yield rec, result.robots[0].map_world, result.truth
+
+
+def observed_mask(grid: OccupancyGrid, reach_cells: int) -> np.ndarray:
+    """Cells within ``reach_cells`` of a known cell: where the truth is asked about (as in the labels)."""
+    return l1_distance_to(grid.known) <= reach_cells
+
+
+def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
+    """Score, ψ, baselines and fragment agreement for one held-out map."""
+    report = score(grid, model=model)
+    g, t = to_model_resolution(grid, model.resolution_m), to_model_resolution(truth, model.resolution_m)
+    lab = label_fragments(g, t, report.positions)
+    lab_no_search = label_fragments(g, t, report.positions, NO_SEARCH)
+    pred = report.fragment_good >= 0.5
+    mask = observed_mask(grid, LabelConfig().truth_reach_cells)
+    return {
+        "score": report.score,
+        "score_own": report.lattice_score,
+        "fragments": report.fragments,
+        "psi_cells": picture_distance(truth, grid, mask=mask).psi_cells,
+        "psi_unmasked_cells": picture_distance(truth, grid).psi_cells,
+        "baselines": {name: fn(grid) for name, fn in BASELINES.items()},
+        "correct": int((pred == lab.good).sum()),
+        "correct_good": int((pred & lab.good).sum()),
+        "correct_no_search": int((pred == lab_no_search.good).sum()),
+        "good_labels": int(lab.good.sum()),
+        "good_labels_no_search": int(lab_no_search.good.sum()),
+        **psi_band_counts(lab.psi_local, lab.good, report.fragment_good),
+    }
+
+
+def confusion(rows: list[dict]) -> list[list[int]]:
+    """The fragments' confusion matrix over all held-out maps (rows true, columns predicted: poor, good)."""
+    good = sum(r["good_labels"] for r in rows)
+    poor = sum(r["fragments"] for r in rows) - good
+    correct_good = sum(r["correct_good"] for r in rows)
+    correct_poor = sum(r["correct"] for r in rows) - correct_good
+    return [[correct_poor, poor - correct_poor], [good - correct_good, correct_good]]
+
+
+_BAND_KEYS = ("psi_band_fragments", "psi_band_correct", "psi_band_p_good_sum")
+
+
+def psi_band_counts(psi_local: np.ndarray, good: np.ndarray, p_good: np.ndarray) -> dict[str, list]:
+    """One map's fragments, correct judgements (P(good) >= 0.5 against ``good``), summed P(good), per band."""
+    band = np.searchsorted(PSI_BAND_EDGES_CELLS, psi_local, side="left")  # (lower, upper]
+    n = len(PSI_BAND_EDGES_CELLS) + 1
+    counts = (
+        np.bincount(band, minlength=n),
+        np.bincount(band[(p_good >= 0.5) == good], minlength=n),
+        np.bincount(band, p_good, n),
+    )
+    return {key: c.tolist() for key, c in zip(_BAND_KEYS, counts, strict=True)}
+
+
+def accuracy_by_psi_band(maps: list[dict]) -> list[dict]:
+    """Fragments, accuracy and mean P(good) per ψ_loc band, from :func:`psi_band_counts` of every map."""
+    n, correct, p_sum = (np.sum([m[k] for m in maps], axis=0) for k in _BAND_KEYS)
+    lower = (0.0, *PSI_BAND_EDGES_CELLS)
+    upper = (*PSI_BAND_EDGES_CELLS, math.inf)
+    return [
+        {
+            "psi_local_cells": f"({lo:g}, {hi:g}]" if lo else f"[0, {hi:g}]",
+            "label": "good" if hi <= LabelConfig().good_psi_cells else "poor",
+            "fragments": int(k),
+            "accuracy": float(c / k) if k else None,
+            "mean_p_good": float(p / k) if k else None,
+        }
+        for lo, hi, k, c, p in zip(lower, upper, n, correct, p_sum, strict=True)
+    ]
+
+
+def spearman(x, y) -> float:
+    return float(spearmanr(np.asarray(x, float), np.asarray(y, float)).statistic)
+
+
+def real_map_paths() -> list[tuple[str, Path]]:
+    if not REAL_MAPS.is_dir():
+        return []
+    out = [(str(p.relative_to(REAL_MAPS)), p) for p in sorted(REAL_MAPS.glob("*/*.yaml"))]
+    out += [(name, REAL_MAPS / name) for name in BARE_IMAGES_M if (REAL_MAPS / name).is_file()]
+    return out
+
+
+def load_real(name: str, path: Path) -> OccupancyGrid:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MapWarning)  # relocated images, remapped greys: expected here
+        if name in BARE_IMAGES_M:
+            return read_image_map(path, BARE_IMAGES_M[name])
+        return read_map(path)
+
+
+def scatter_png(rows: list[dict]) -> bytes:
+    fig, ax = pyplot().subplots(figsize=(6, 4.5))
+    sc = ax.scatter(
+        [r["psi_cells"] for r in rows],
+        [r["score"] for r in rows],
+        c=[r["noise_level"] for r in rows],
+        cmap="viridis",
+    )
+    fig.colorbar(sc, label="noise level")
+    ax.set_xlabel("ψ against the truth (cells, observed area)")
+    ax.set_ylabel("CNN map score")
+    ax.set_title("held-out simulated maps")
+    fig.tight_layout()
+    return png_bytes(fig)
+
+
+def markdown(summary: dict) -> str:
+    s = summary
+    lines = [
+        "# Map quality without the truth: evaluation",
+        "",
+        f"Model: `{s['model']}`. Held-out maps: {s['maps']} (world seeds >= {EVAL_SEED_MIN:,}, "
+        f"worlds {', '.join(s['worlds'])}, noise levels 0-1). Command: `{s['command']}`.",
+        "",
+        "## 1. Fragment accuracy on held-out worlds",
+        "",
+        "| labels | fragments | accuracy |",
+        "|---|---|---|",
+        f"| with the local alignment search (training labels) | {s['fragments']} "
+        f"| {s['fragment_accuracy']:.3f} (balanced {s['balanced_accuracy']:.3f}) |",
+        f"| without the search | {s['fragments']} | {s['fragment_accuracy_no_search']:.3f} |",
+        "",
+        "| noise level | fragments | accuracy | good labels | good labels without the search |",
+        "|---|---|---|---|---|",
+    ]
+    for lv, d in s["per_noise_level"].items():
+        lines.append(
+            f"| {lv} | {d['fragments']} | {d['accuracy']:.3f} | {d['good_share']:.3f} "
+            f"| {d['good_share_no_search']:.3f} |"
+        )
+    lines += [
+        "",
+        "| ψ_loc (cells) | label | fragments | accuracy | mean P(good) |",
+        "|---|---|---|---|---|",
+    ]
+    for b in s["accuracy_by_psi_local"]:
+        cells = ["n/a" if b[k] is None else f"{b[k]:.3f}" for k in ("accuracy", "mean_p_good")]
+        lines.append(f"| {b['psi_local_cells']} | {b['label']} | {b['fragments']} | {' | '.join(cells)} |")
+    lines += [
+        "",
+        "## 2-3. Spearman correlation with ψ over held-out maps",
+        "",
+        "| quality estimate | Spearman ρ vs ψ (observed area) | ρ vs ψ (unmasked) |",
+        "|---|---|---|",
+    ]
+    for name, d in s["spearman"].items():
+        lines.append(f"| {name} | {d['psi']:+.3f} | {d['psi_unmasked']:+.3f} |")
+    lines += [
+        "",
+        "![score vs psi](score_vs_psi.png)",
+        "",
+        "## 4. Real maps",
+        "",
+        "| map | cells | resolution (m) | score | fragments | score change turned "
+        + " / ".join(f"{d:g}°" for d in TURNS_DEG)
+        + " | heatmap |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in s["real_maps"]:
+        sc = "n/a" if r["score"] is None else f"{r['score']:.3f}"
+        turns = " / ".join("n/a" if d is None else f"{d:+.3f}" for d in r["turned_score_change"].values())
+        lines.append(
+            f"| {r['map']} | {r['shape'][1]}x{r['shape'][0]} | {r['resolution_m']:g} | {sc} "
+            f"| {r['fragments']} | {turns} | [png]({r['heatmap']}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def held_out_count(runs_per_level: int) -> int:
+    """How many maps :func:`held_out_maps` yields (for a progress bar)."""
+    from sim import world_ids
+
+    return len(world_ids()) * len(NOISE_LEVELS) * runs_per_level
+
+
+def run(
+    config: QualityEvalConfig,
+    out: Path,
+    *,
+    model_path: Path | None = None,
+    command: str = "gridmerge eval quality",
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Write the report into ``out`` and return its summary; ``progress(1)`` after every map."""
+    out = check_writable_dir(out)
+    model = load_model(model_path)
+    rows = []
+    for rec, grid, truth in held_out_maps(config.runs_per_level, config.duration_s):
+        rows.append({**rec, **evaluate_map(model, grid, truth)})
+        if progress:
+            progress(1)
+    scored = [r for r in rows if r["score"] is not None and r["score_own"] is not None]
+    n_frag = sum(r["fragments"] for r in rows)
+    per_level = {}
+    for lv in NOISE_LEVELS:
+        sel = [r for r in rows if r["noise_level"] == lv]
+        f = sum(r["fragments"] for r in sel)
+        per_level[f"{lv:.1f}"] = {
+            "fragments": f,
+            "accuracy": sum(r["correct"] for r in sel) / max(f, 1),
+            "good_share": sum(r["good_labels"] for r in sel) / max(f, 1),
+            "good_share_no_search": sum(r["good_labels_no_search"] for r in sel) / max(f, 1),
+        }
+    psi = [r["psi_cells"] for r in scored]
+    psi_u = [r["psi_unmasked_cells"] for r in scored]
+    corr = {"CNN score": {"psi": spearman([r["score"] for r in scored], psi)}}
+    corr["CNN score"]["psi_unmasked"] = spearman([r["score"] for r in scored], psi_u)
+    own = [r["score_own"] for r in scored]
+    corr["CNN, own lattice only (the seed's score)"] = {
+        "psi": spearman(own, psi),
+        "psi_unmasked": spearman(own, psi_u),
+    }
+    for name in BASELINES:
+        vals = [r["baselines"][name] for r in scored]
+        corr[name] = {"psi": spearman(vals, psi), "psi_unmasked": spearman(vals, psi_u)}
+    atomic_write_bytes(out / "score_vs_psi.png", scatter_png(scored))
+    real = []
+    heat_dir = out / "heatmaps"
+    for name, path in real_map_paths():
+        grid = load_real(name, path)
+        rep = score(grid, model=model)
+        heat = heat_dir / (name.replace("/", "__").rsplit(".", 1)[0] + ".png")
+        write_heatmap(heat, grid, rep)
+        changes = {}
+        for deg in TURNS_DEG:
+            turned_score = score(turned(grid, math.radians(deg)), model=model).score
+            ok = rep.score is not None and turned_score is not None
+            changes[f"{deg:g}"] = turned_score - rep.score if ok else None
+        real.append(
+            {
+                "map": name,
+                "shape": list(grid.shape),
+                "resolution_m": grid.resolution_m,
+                "score": rep.score,
+                "fragments": rep.fragments,
+                "turned_score_change": changes,
+                "heatmap": str(heat.relative_to(out)),
+            }
+        )
+    summary = {
+        "model": str(model.path),
+        "command": command,
+        "maps": len(rows),
+        "worlds": sorted({r["world"] for r in rows}),
+        "fragments": n_frag,
+        "fragment_accuracy": sum(r["correct"] for r in rows) / max(n_frag, 1),
+        "balanced_accuracy": balanced_accuracy(confusion(rows)),
+        "fragment_accuracy_no_search": sum(r["correct_no_search"] for r in rows) / max(n_frag, 1),
+        "per_noise_level": per_level,
+        "accuracy_by_psi_local": accuracy_by_psi_band(rows),
+        "spearman": corr,
+        "cnn_beats_every_baseline": all(
+            abs(corr["CNN score"]["psi"]) > abs(d["psi"]) for k, d in corr.items() if not k.startswith("CNN")
+        ),
+        "label_config": asdict(LabelConfig()),
+        "real_maps": real,
+        "held_out": rows,
+    }
+    atomic_write_bytes(out / "report.json", (json.dumps(summary, indent=1) + "\n").encode())
+    atomic_write_bytes(out / "report.md", markdown(summary).encode())
+    return summary

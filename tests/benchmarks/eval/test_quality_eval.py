@@ -1,0 +1,80 @@
+"""The evaluation report end to end, on short held-out runs (its figures are in docs/quality.md)."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from benchmarks.cli import main
+from benchmarks.eval import quality as quality_eval
+from benchmarks.seeds import EVAL_SEED_MIN
+from mapping import OccupancyGrid, write_map
+
+
+@pytest.mark.slow
+def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
+    # One small stand-in for ../shared/real_maps (the real ones are scored in tests/quality/test_score.py).
+    r, c = np.indices((120, 140))
+    rooms = np.where((r % 30 == 0) | (c % 35 == 0), 100, 0)
+    write_map(OccupancyGrid.from_trinary(rooms, 0.05), tmp_path / "real" / "site" / "rooms.yaml")
+    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "real")
+    with pytest.raises(SystemExit) as exc:
+        main(
+            ["eval", "quality", "--out", str(tmp_path), "--runs-per-level", "1", "--duration", "4", "--json"]
+        )
+    assert exc.value.code == 0
+    summary = json.loads(capsys.readouterr().out)
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert summary["maps"] == len(report["held_out"]) == 4 * len(quality_eval.NOISE_LEVELS)
+    assert all(r["world_seed"] >= EVAL_SEED_MIN for r in report["held_out"])
+    n = sum(r["fragments"] for r in report["held_out"])
+    assert summary["fragments"] == n > 0
+    rows = report["held_out"]
+    correct = sum(r["correct"] for r in rows)
+    assert summary["fragment_accuracy"] == pytest.approx(correct / n)
+    good_labels = sum(r["good_labels"] for r in rows)
+    correct_good = sum(r["correct_good"] for r in rows)
+    recalls = (correct_good / good_labels, (correct - correct_good) / (n - good_labels))
+    assert summary["balanced_accuracy"] == pytest.approx(sum(recalls) / 2)
+    bands = summary["accuracy_by_psi_local"]
+    assert len(bands) == len(quality_eval.PSI_BAND_EDGES_CELLS) + 1
+    assert sum(b["fragments"] for b in bands) == n
+    assert sum(b["fragments"] * (b["accuracy"] or 0.0) for b in bands) == pytest.approx(correct)
+    # Bands up to the threshold hold the good labels, the rest the poor ones.
+    good = sum(b["fragments"] for b in bands if b["label"] == "good")
+    assert good == sum(r["good_labels"] for r in report["held_out"])
+    assert bands[0]["psi_local_cells"] == "[0, 0.5]" and bands[-1]["psi_local_cells"] == "(10, inf]"
+    assert set(summary["spearman"]) == {
+        "CNN score",
+        "CNN, own lattice only (the seed's score)",
+        *quality_eval.BASELINES,
+    }
+    scored = [r for r in rows if r["score"] is not None and r["score_own"] is not None]
+    rho = spearmanr([r["score"] for r in scored], [r["psi_cells"] for r in scored]).statistic
+    assert summary["spearman"]["CNN score"]["psi"] == pytest.approx(rho)
+    assert rho < 0  # a higher score goes with a smaller distance to the truth
+    # Noise-free maps get better labels than the noisiest ones.
+    share = {lv: d["good_share"] for lv, d in summary["per_noise_level"].items()}
+    assert share["0.0"] > share["1.0"]
+    assert (tmp_path / "report.md").read_text().startswith("# Map quality without the truth")
+    assert (tmp_path / "score_vs_psi.png").read_bytes()[:4] == b"\x89PNG"
+    (real,) = summary["real_maps"]
+    assert real["map"] == "site/rooms.yaml" and real["fragments"] > 0
+    assert set(real["turned_score_change"]) == {f"{d:g}" for d in quality_eval.TURNS_DEG}
+    assert all(abs(v) < 1.0 for v in real["turned_score_change"].values())
+    assert (tmp_path / real["heatmap"]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_held_out_maps_with_perfect_localisation_differ_only_where_there_is_drift():
+    from itertools import islice
+
+    def first_world(perfect):  # the first world at every noise level, one short run each
+        return list(islice(quality_eval.held_out_maps(1, 3.0, perfect_localisation=perfect), 11))
+
+    for (rec, grid, truth), (rec_p, grid_p, truth_p) in zip(
+        first_world(False), first_world(True), strict=True
+    ):
+        assert rec == rec_p and truth == truth_p
+        same = np.array_equal(grid.logodds, grid_p.logodds)
+        assert same == (rec["noise_level"] == 0.0), rec
