@@ -10,6 +10,7 @@ from mapping.errors import (
     MapFormatError,
     MapValueError,
     OutputError,
+    unknown_name,
 )
 from mapping.geometry import (
     downsample,
@@ -75,5 +76,6 @@ __all__ = [
     "union_canvas",
     "warp_values",
     "wrap_angle",
+    "unknown_name",
     "write_map",
 ]

@@ -7,7 +7,25 @@ these rather than inventing their own roots, so the CLI needs to know only one.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from pathlib import Path
+
+
+def unknown_name(kind: str, name: object, valid: Iterable[str], *, also: str = "") -> str:
+    """The message for a name that no registry or schema holds: the nearest valid one, then them all.
+
+    Every registry (worlds, scenarios, presets, rules, estimators, executors,
+    controllers) and every YAML schema says it the same way. ``also`` names
+    what else is accepted besides the names.
+
+    >>> unknown_name("world", "ofice-v0", ["office-v0", "cave-v0"])
+    "unknown world 'ofice-v0'; did you mean 'office-v0'? valid: office-v0, cave-v0"
+    """
+    valid = [str(v) for v in valid]
+    near = difflib.get_close_matches(str(name), valid, n=1)
+    hint = f"; did you mean {near[0]!r}? " if near else "; "
+    return f"unknown {kind} {name!r}{hint}valid: {', '.join(valid)}{also}"
 
 
 class GridmergeError(Exception):

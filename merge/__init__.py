@@ -18,7 +18,16 @@ from merge.align import (
     estimate_sweep,
     verify,
 )
-from merge.pipeline import MergeOutput, estimate_poses, merge_maps, place, read_transforms, warp_field
+from merge.pipeline import (
+    MergeOutput,
+    RegionQuality,
+    estimate_poses,
+    merge_maps,
+    place,
+    read_transforms,
+    region_qualities,
+    warp_field,
+)
 from merge.rules import METHODS, RULES, Fusion, MergeRule, RuleParams, get_rule, merge_aligned
 
 __all__ = [
@@ -32,6 +41,7 @@ __all__ = [
     "Fusion",
     "MergeOutput",
     "MergeRule",
+    "RegionQuality",
     "RuleParams",
     "check_confidence",
     "estimate",
@@ -43,6 +53,7 @@ __all__ = [
     "merge_maps",
     "place",
     "read_transforms",
+    "region_qualities",
     "verify",
     "warp_field",
 ]

@@ -44,6 +44,7 @@ from mapping import (
     resample,
     resample_onto,
     union_canvas,
+    unknown_name,
     wrap_angle,
 )
 
@@ -451,7 +452,7 @@ DEFAULT_ESTIMATOR = "sweep-v0"
 def estimate(a: OccupancyGrid, b: OccupancyGrid, estimator: str = DEFAULT_ESTIMATOR) -> Alignment:
     """Estimate the pose of B's frame in A's frame with a registered estimator."""
     if estimator not in ESTIMATORS:
-        raise MapValueError(f"unknown estimator {estimator!r}; valid ids: {', '.join(ESTIMATORS)}")
+        raise MapValueError(unknown_name("estimator", estimator, ESTIMATORS))
     return ESTIMATORS[estimator](a, b)
 
 

@@ -229,6 +229,18 @@ def estimate_poses(
     return poses, alignments
 
 
+@dataclass(frozen=True, eq=False)
+class RegionQuality:
+    """Each map's region quality on its own grid (P(good), NaN where unjudged), and its overall score.
+
+    Made by :func:`region_qualities`; a caller that has judged the maps already
+    (the benchmark scores each map once for every rule) hands it to :func:`merge_maps`.
+    """
+
+    regions: list[np.ndarray]
+    scores: list[float | None]
+
+
 def region_qualities(
     grids: Sequence[OccupancyGrid],
     source: str,
@@ -236,7 +248,7 @@ def region_qualities(
     truth: OccupancyGrid | None = None,
     truth_poses: Sequence[Pose2] | None = None,
     model=None,
-) -> tuple[list[np.ndarray], list[float | None]]:
+) -> RegionQuality:
     """Each map's region quality on its own grid, and its overall score.
 
     ``source`` is ``"estimated"`` (``quality.score`` with ``model``, default
@@ -263,7 +275,7 @@ def region_qualities(
             scores.append(float(region[finite].mean()) if finite.any() else None)
         else:
             raise MapValueError(f"quality source must be 'estimated' or 'true', got {source!r}")
-    return regions, scores
+    return RegionQuality(regions, scores)
 
 
 def merge_maps(
@@ -278,6 +290,7 @@ def merge_maps(
     truth_pose: Pose2 = _IDENTITY,
     params: RuleParams = DEFAULT_PARAMS,
     model=None,
+    quality: RegionQuality | None = None,
     names: Sequence[str] | None = None,
     max_cells: int = DEFAULT_MAX_CELLS,
 ) -> MergeOutput:
@@ -286,7 +299,10 @@ def merge_maps(
     ``poses`` are maps 1..'s frames in map 0's frame (all identity when None:
     placed by their YAML origins); ``estimate_alignment`` estimates them
     instead (refusing below ``min_confidence``). ``truth`` (in map 0's frame at
-    ``truth_pose``) is needed by ``oracle``.
+    ``truth_pose``) is needed by rules that use the true quality (``oracle``),
+    unless ``quality`` is given: the maps' region quality from the rule's own
+    source (:attr:`merge.rules.MergeRule.quality`), judged already, so that no
+    map is judged twice.
     """
     rule = get_rule(method)
     if len(grids) < 2:
@@ -295,8 +311,10 @@ def merge_maps(
         if not g.known.any():
             name = names[i] if names is not None else f"map {i}"
             raise MapValueError(f"{name} has no known cell: nothing to merge")
-    if rule.quality == "true" and truth is None:
+    if rule.quality == "true" and truth is None and quality is None:
         raise MapValueError(f"merge method {method!r} needs the true map (--truth)")
+    if quality is not None and len(quality.regions) != len(grids):
+        raise MapValueError(f"got region quality for {len(quality.regions)} maps, not {len(grids)}")
     if estimate_alignment:
         all_poses, alignments = estimate_poses(
             grids, estimator=estimator, min_confidence=min_confidence, names=names
@@ -310,13 +328,13 @@ def merge_maps(
     regions_c: list[np.ndarray | None] = [None] * len(grids)
     scores: list[float | None] = [None] * len(grids)
     if rule.quality is not None:
-        truth_poses = [p.inverse().compose(truth_pose) for p in all_poses]
-        regions, scores = region_qualities(
-            grids, rule.quality, truth=truth, truth_poses=truth_poses, model=model
-        )
+        if quality is None:
+            truth_poses = [p.inverse().compose(truth_pose) for p in all_poses]
+            quality = region_qualities(grids, rule.quality, truth=truth, truth_poses=truth_poses, model=model)
+        scores = list(quality.scores)
         regions_c = [
             r if g.spec == canvas else warp_field(r, g.spec, canvas, p)
-            for r, g, p in zip(regions, grids, all_poses, strict=True)
+            for r, g, p in zip(quality.regions, grids, all_poses, strict=True)
         ]
     merged, fusion = merge_aligned(
         aligned, rule.id, quality=None if rule.quality is None else regions_c, params=params

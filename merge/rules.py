@@ -40,13 +40,12 @@ none): a map's unscored margin is judged like the rest of it.
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
+from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid, unknown_name
 
 
 @dataclass(frozen=True)
@@ -255,10 +254,7 @@ def get_rule(name: str) -> MergeRule:
     versions = sorted(k for k in RULES if k.rsplit("-v", 1)[0] == name)
     if versions:
         return RULES[versions[-1]]
-    valid = [*METHODS, *RULES]
-    near = difflib.get_close_matches(name, valid, n=1)
-    hint = f"; did you mean {near[0]!r}?" if near else ""
-    raise ConfigError(f"unknown merge method {name!r}{hint} valid: {', '.join(valid)}")
+    raise ConfigError(unknown_name("merge method", name, [*METHODS, *RULES]))
 
 
 def merge_aligned(

@@ -35,6 +35,7 @@ from mapping import (
     integrate_scan_into,
     resample_onto,
     union_canvas,
+    unknown_name,
     write_map,
 )
 from sim.explore import CONTROLLERS
@@ -100,9 +101,7 @@ class SimConfig:
         if not (math.isfinite(self.resolution_m) and 0.01 <= self.resolution_m <= 0.5):
             raise ConfigError(f"resolution_m must be in [0.01, 0.5], got resolution_m={self.resolution_m!r}")
         if self.controller not in CONTROLLERS:
-            raise ConfigError(
-                f"unknown controller {self.controller!r}; valid: {', '.join(sorted(CONTROLLERS))}"
-            )
+            raise ConfigError(unknown_name("controller", self.controller, sorted(CONTROLLERS)))
         if self.stop_coverage is not None and not 0 < self.stop_coverage <= 1:
             raise ConfigError(f"stop_coverage must be in (0, 1] or None, got {self.stop_coverage!r}")
 

@@ -14,12 +14,8 @@ import cv2
 import numpy as np
 
 from mapping import LOGODDS_LIMIT, ConfigError, GridSpec, OccupancyGrid, Pose2
+from mapping.regions import largest_region
 from sim.worlds import World
-
-
-def _components(free: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(free.astype(np.uint8), connectivity=4)
-    return n, lab, stats
 
 
 def reachable_free(
@@ -34,22 +30,18 @@ def reachable_free(
     ``interior_xy``, else the largest free region that does not touch the grid's border.
     """
     occ = world.rasterize(spec) if occupied is None else occupied
-    n, lab, stats = _components(~occ)
     if (starts_xy is None or not len(starts_xy)) and world.interior_xy is not None:
         starts_xy = [world.interior_xy]
     if starts_xy is not None and len(starts_xy):
+        _, lab = cv2.connectedComponents((~occ).astype(np.uint8), connectivity=4)
         rc = np.floor(spec.world_to_cell(np.asarray(starts_xy, np.float64).reshape(-1, 2))).astype(int)
         h, w = spec.shape
         ids = {int(lab[r, c]) for r, c in rc if 0 <= r < h and 0 <= c < w and lab[r, c] > 0}
         return np.isin(lab, list(ids)) if ids else np.zeros(spec.shape, bool)
-    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
-    best, best_area = 0, 0
-    for k in range(1, n):
-        if k not in border and stats[k, cv2.CC_STAT_AREA] > best_area:
-            best, best_area = k, int(stats[k, cv2.CC_STAT_AREA])
-    if best == 0:
+    interior = largest_region(~occ, off_border=True)
+    if not interior.any():
         raise ConfigError(f"world {world.id!r} has no enclosed free space")
-    return lab == best
+    return interior
 
 
 def ground_truth(

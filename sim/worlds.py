@@ -10,7 +10,6 @@ seed name one layout, independently of the robots' seed.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,7 +19,17 @@ import cv2
 import numpy as np
 import yaml
 
-from mapping import ConfigError, GridSpec, MapFormatError, MapValueError, OccupancyGrid, Pose2, load_map
+from mapping import (
+    ConfigError,
+    GridSpec,
+    MapFormatError,
+    MapValueError,
+    OccupancyGrid,
+    Pose2,
+    load_map,
+    unknown_name,
+)
+from mapping.regions import largest_region
 
 #: Default half-thickness of a wall (metres).
 WALL_RADIUS_M = 0.05
@@ -114,9 +123,6 @@ class World:
                 for a, b in zip(ring[:-1], ring[1:], strict=True):
                     _stamp_capsule(occ, spec, a, b, max(grow_cells, 0.71) * res)
         return occ
-
-    def wall_count(self) -> int:
-        return len(self.segments) + len(self.polygons)
 
 
 def _stamp_capsule(occ: np.ndarray, spec: GridSpec, a, b, reach: float) -> None:
@@ -359,10 +365,9 @@ def _cave_v0(seed: int) -> World:
         )
         rock = np.where(rock, n >= 4, n >= 5) | _frame(h, w, 2)
     # Keep the largest open region; everything else becomes rock.
-    n_lab, lab, stats, _ = cv2.connectedComponentsWithStats((~rock).astype(np.uint8), connectivity=4)
-    if n_lab > 1:
-        biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        rock = lab != biggest
+    cave = largest_region(~rock)
+    if cave.any():
+        rock = ~cave
     grid = OccupancyGrid(np.where(rock, 5.0, -5.0).astype(np.float32), cell)
     world = world_from_grid(grid, "cave-v0", smooth_px=0.8)
     return World(
@@ -420,8 +425,9 @@ def world_from_grid(grid: OccupancyGrid, world_id: str, *, smooth_px: float = 0.
     seg = np.concatenate(segs)
     seg = seg[np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) > 1e-9] if len(seg) > 1 else seg
     # The robots' space: the deepest point of the largest free region (unknown pockets are not it).
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(grid.free.astype(np.uint8), connectivity=4)
-    biggest = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    biggest = largest_region(grid.free)
+    if not biggest.any():
+        raise WorldError(f"{world_id}: the map has no free cell for the robots to start in")
     depth = cv2.distanceTransform(biggest.astype(np.uint8), cv2.DIST_L2, 5)
     r, c = np.unravel_index(int(np.argmax(depth)), depth.shape)
     x, y = grid.cell_to_world(np.array([r + 0.5, c + 0.5]))
@@ -457,9 +463,7 @@ _BOX_KEYS = ("center", "size", "yaw")
 def _check_keys(doc: dict, valid: tuple[str, ...], where: str, path: Path) -> None:
     for key in doc:
         if key not in valid:
-            near = difflib.get_close_matches(str(key), valid, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(valid)}"
-            raise WorldError(f"unknown key {key!r} in {where}{hint}", path=path)
+            raise WorldError(unknown_name(f"key in {where}", key, valid), path=path)
 
 
 def world_from_yaml(path: str | Path) -> World:
@@ -533,6 +537,4 @@ def make_world(world: str | Path | World, seed: int = 0, *, image_resolution_m: 
         return world_from_map(path, resolution_m=image_resolution_m)
     if path.exists():
         raise WorldError(f"not a world: {key!r} (expected a .yaml world or map, or a .png/.pgm image)")
-    raise WorldError(
-        f"unknown world {key!r}; valid ids: {', '.join(world_ids())}, or a path to a map or world YAML"
-    )
+    raise WorldError(unknown_name("world", key, world_ids(), also=", or a path to a map or world YAML"))

@@ -14,7 +14,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from typing import TypeVar
 
-from mapping import ConfigError
+from mapping import ConfigError, unknown_name
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -60,7 +60,7 @@ def _one_thread() -> Iterator[None]:
 def check_executor(executor: str, address: str | None = None) -> None:
     """Fail before any work when the executor is unknown or its extra is not installed."""
     if executor not in EXECUTORS:
-        raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+        raise ConfigError(unknown_name("executor", executor, EXECUTORS))
     if executor == "ray":
         try:
             import ray  # noqa: F401

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.bench.results import METHODS
 from mapping import atomic_write_bytes
 from mapping.figures import png_bytes, pyplot
+from merge import METHODS
 
 COLOURS = {
     "naive": "#7f7f7f",

@@ -20,8 +20,8 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from mapping import ConfigError, atomic_write_bytes
+from merge import METHODS
 
-METHODS = ("naive", "max", "weighted", "reject", "oracle")
 COLUMNS = (
     "trial",
     "index",

@@ -10,13 +10,12 @@ executor or on scheduling.
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from benchmarks.seeds import EVAL_SEED_MIN
-from mapping import ConfigError
+from mapping import ConfigError, unknown_name
 
 WORLDS = ("office-v0", "warehouse-v0", "cave-v0")
 
@@ -97,24 +96,18 @@ class TrialSpec:
         return f"{self.scenario}/{self.world}/{self.index}"
 
 
-def _unknown(kind: str, name: str, valid) -> ConfigError:
-    near = difflib.get_close_matches(name, list(valid), n=1)
-    hint = f"; did you mean {near[0]!r}?" if near else ""
-    return ConfigError(f"unknown {kind} {name!r}{hint} valid: {', '.join(valid)}")
-
-
 def get_scenario(scenario_id: str) -> Scenario:
     try:
         return SCENARIOS[scenario_id]
     except KeyError:
-        raise _unknown("scenario", scenario_id, SCENARIOS) from None
+        raise ConfigError(unknown_name("scenario", scenario_id, SCENARIOS)) from None
 
 
 def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise _unknown("preset", name, PRESETS) from None
+        raise ConfigError(unknown_name("preset", name, PRESETS)) from None
 
 
 def expand(

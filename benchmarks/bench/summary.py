@@ -17,7 +17,7 @@ from collections import defaultdict
 import numpy as np
 from scipy.stats import wilcoxon
 
-from benchmarks.bench.results import METHODS
+from merge import METHODS
 
 BOOTSTRAP_RESAMPLES = 2000
 

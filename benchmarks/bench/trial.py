@@ -22,10 +22,17 @@ from pathlib import Path
 import numpy as np
 
 import quality
-from benchmarks.bench.results import METHODS
 from benchmarks.bench.scenarios import TrialSpec
 from mapping import OccupancyGrid, Pose2, atomic_write_bytes, resample_onto
-from merge import AlignmentRefused, estimate_poses, merge_aligned
+from merge import (
+    METHODS,
+    AlignmentRefused,
+    RegionQuality,
+    estimate_poses,
+    get_rule,
+    merge_maps,
+    region_qualities,
+)
 from quality.metrics import acceptance_index, picture_distance
 from quality.score import heatmap_rgb
 from sim import SimConfig, run_simulation
@@ -59,9 +66,12 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     )
     truth = sim.truth
     inputs, aligned = _inputs(sim, bool(spec.options.get("estimate")))
+    # Every map is judged once, by the CNN and by the truth, and each rule takes what it uses.
     reports = [quality.score(g) for g in inputs]
-    estimated = [r.region for r in reports]
-    true_q = [quality.true_region_quality(g, truth) for g in inputs]
+    judged = {
+        "estimated": RegionQuality([r.region for r in reports], [r.score for r in reports]),
+        "true": region_qualities(inputs, "true", truth=truth),
+    }
     observed = np.logical_or.reduce([g.known for g in inputs])
     input_psi = [picture_distance(truth, g, mask=observed).psi_cells for g in inputs]
     t_common = time.perf_counter() - t0
@@ -72,8 +82,8 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         if len(inputs) == 1:
             grid = inputs[0]
         else:
-            q = true_q if method == "oracle" else estimated
-            grid = merge_aligned(inputs, method, quality=q)[0]
+            source = get_rule(method).quality
+            grid = merge_maps(inputs, method, quality=None if source is None else judged[source]).grid
         masked = picture_distance(truth, grid, mask=observed)
         full = picture_distance(truth, grid)
         merged[method] = grid

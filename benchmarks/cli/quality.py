@@ -80,9 +80,10 @@ def fragments(
     )
     unknown = sorted(set(config.worlds) - set(world_ids()))
     if unknown:
+        from mapping import unknown_name
         from sim.worlds import WorldError
 
-        raise WorldError(f"unknown world {unknown[0]!r}; valid ids: {', '.join(world_ids())}")
+        raise WorldError(unknown_name("world", unknown[0], world_ids()))
     with progress_bar("simulating and labelling", len(plan_jobs(config, world_ids()))) as advance:
         manifest = generate(
             config, out, executor=executor, workers=workers, address=address, progress=advance
