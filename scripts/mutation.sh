@@ -55,10 +55,16 @@ fi
 # folder, never the editable install; only the chosen modules are mutated.
 {
     echo "[mutmut]"
+    # torch's thread pool does not survive a fork (the children hang): fork each mutant from a
+    # server that has only collected the tests, and keep torch to one thread.
+    echo "process_isolation = forkserver"
+    echo "timeout_multiplier = 10.0"
     echo "source_paths ="
     printf '    %s\n' mapping sim quality merge benchmarks
     echo "only_mutate ="
     printf '    %s\n' "${MODULES[@]}"
+    echo "also_copy ="
+    echo "    docs"
     echo "pytest_add_cli_args_test_selection ="
     printf '    %s\n' tests/mapping tests/quality tests/merge tests/sim
     echo "pytest_add_cli_args ="
@@ -71,7 +77,7 @@ fi
 cd "$WORK"
 # The real maps stay where the repository keeps them (tests/conftest.py looks beside the repo).
 export GRIDMERGE_REAL_MAPS=${GRIDMERGE_REAL_MAPS:-$REPO/../shared/real_maps}
-export PYTHONDONTWRITEBYTECODE=1
+export PYTHONDONTWRITEBYTECODE=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 python -m mutmut run --max-children "$MAX_CHILDREN" || true
 python -m mutmut results --all true >"$WORK/mutmut-results.txt"
 grep -v ': killed$' "$WORK/mutmut-results.txt" || true

@@ -126,6 +126,11 @@ def test_verify_is_low_for_a_wrong_pose_and_handles_resolution():
 
 
 def test_estimation_is_deterministic():
+    """Two runs give the same pose to the last bit, and that pose is the right one."""
     g = crop_unknown(real("turtlebot3_world/map"))
-    b = moved_copy(g, Pose2(1.0, 0.5, 0.3))
-    assert estimate(g, b).pose == estimate(g, b).pose
+    p = Pose2(1.0, 0.5, 0.3)
+    b = moved_copy(g, p)
+    first, second = estimate(g, b), estimate(g, b)
+    assert first.pose == second.pose and first.confidence == second.confidence
+    assert abs(wrap_angle(first.pose.yaw - p.inverse().yaw)) < 1e-2
+    assert centre_error_cells(b, first.pose, p.inverse()) < 2.0

@@ -110,7 +110,6 @@ def test_non_overlapping_maps_are_refused_with_exit_3(tmp_path):
     lo[:, ::25] = 5.0
     lo[rng.random(lo.shape) < 0.02] = 5.0
     a = OccupancyGrid(lo[:, :60], 0.05)
-    b = OccupancyGrid(np.flipud(lo[:, 60:]).copy() * np.where(rng.random((120, 60)) < 0.5, 1, 1), 0.05)
     write_map(a, tmp_path / "a.yaml")
     write_map(OccupancyGrid(np.rot90(lo[:, 60:]).copy(), 0.05), tmp_path / "b.yaml")
     out = tmp_path / "m.yaml"
@@ -118,7 +117,6 @@ def test_non_overlapping_maps_are_refused_with_exit_3(tmp_path):
     assert r.returncode == 3, (r.returncode, r.stdout, r.stderr)
     assert "refused" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists() and not out.with_suffix(".pgm").exists()
-    del b
 
 
 def test_different_resolutions_are_resampled_to_the_finest(tmp_path):

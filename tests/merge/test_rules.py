@@ -79,16 +79,24 @@ def test_max_prefers_occupied_over_free_over_unknown():
     assert merge_aligned([a, b], "max")[0].trinary().tolist() == [[100, 100, 0, 0]]
 
 
-def test_weighted_follows_the_quality_difference():
-    """A says occupied, B free: the documented weights decide the vote; walls need only 15 %."""
+@pytest.mark.parametrize("k", [4.0, 10.0, 25.0])
+def test_weighted_follows_the_quality_difference(k):
+    """A says occupied, B free: the documented weights decide the vote; walls need only 15 %.
+
+    w_A = 1 / (1 + exp(-k (qa - qb))) = 0.15 at qa - qb = -ln(1 / 0.15 - 1) / k, so the difference
+    at which A's wall gives way scales with 1 / k: a sharper softmax lets a smaller gap decide.
+    """
     a = OccupancyGrid(np.full((1, 5), 4.0, np.float32), 0.1)
     b = OccupancyGrid(np.full((1, 5), -4.0, np.float32), 0.1)
-    # w_A = 1 / (1 + exp(-10 (qa - qb))) = 0.15 at qa - qb = -0.1735.
-    qa = np.array([[0.9, 0.5, 0.1, 0.34, 0.31]], np.float32)
-    qb = np.array([[0.1, 0.5, 0.9, 0.50, 0.50]], np.float32)
-    out, fusion = merge_aligned([a, b], "weighted", quality=[qa, qb], params=RuleParams(sharpness=10.0))
+    edge = -np.log(1 / 0.15 - 1) / k
+    qa = np.array([[0.9, 0.5, 0.1, 0.5 + 0.97 * edge, 0.5 + 1.03 * edge]], np.float32)
+    qb = np.array([[0.1, 0.5, 0.9, 0.5, 0.5]], np.float32)
+    out, fusion = merge_aligned([a, b], "weighted", quality=[qa, qb], params=RuleParams(sharpness=k))
     assert out.logodds[0].tolist() == [4.0, 4.0, -4.0, 4.0, -4.0]
     np.testing.assert_allclose(fusion.weights[0, 0], [1, 1, 0, 1, 0])  # the winning class holds the cell
+    # The same qualities under another sharpness move the edge: at 2 k the fourth cell flips to free.
+    out2, _ = merge_aligned([a, b], "weighted", quality=[qa, qb], params=RuleParams(sharpness=2 * k))
+    assert out2.logodds[0, 3] == -4.0
 
 
 def test_weighted_averages_within_the_winning_class():

@@ -144,3 +144,116 @@ def test_true_region_quality_on_own_cells():
     assert r2.shape == coarse.shape
     empty = OccupancyGrid.from_trinary(np.full((40, 40), -1), 0.05)
     assert np.isnan(true_region_quality(empty, empty)).all()
+
+
+def test_label_defaults_are_the_documented_ones():
+    """docs/quality.md: good when ψ_loc <= 1.5 cells (calibrated there: 97.9 % of noise-free fragments
+    good, >= 95 % asked for); shifts up to 2 cells, no turn (3 degree steps when on), truth asked within
+    2 cells of a known map cell; the window is the central 26 x 26 of the 32 x 32 fragment."""
+    from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG, TRUTH_REACH_CELLS, TURN_STEP_DEG
+
+    assert GOOD_PSI_CELLS == 1.5
+    assert (MAX_SHIFT_CELLS, MAX_TURN_DEG, TURN_STEP_DEG, TRUTH_REACH_CELLS) == (2, 0.0, 3.0, 2)
+    cfg = LabelConfig()
+    assert (cfg.good_psi_cells, cfg.max_shift_cells, cfg.max_turn_deg, cfg.turn_step_deg) == (
+        1.5,
+        2,
+        0.0,
+        3.0,
+    )
+    assert (cfg.truth_reach_cells, cfg.size, cfg.view_cells, cfg.view_offset) == (2, 32, 26, 3)
+
+
+def test_turns_are_symmetric_steps_including_zero():
+    assert LabelConfig().turns_rad().tolist() == [0.0]
+    np.testing.assert_allclose(
+        np.rad2deg(LabelConfig(max_turn_deg=7.0, turn_step_deg=3.0).turns_rad()), [-6, -3, 0, 3, 6]
+    )
+    # A bound that is a whole number of steps is included despite float error (0.3 / 0.1 < 3).
+    np.testing.assert_allclose(
+        np.rad2deg(LabelConfig(max_turn_deg=0.3, turn_step_deg=0.1).turns_rad()),
+        [-0.3, -0.2, -0.1, 0, 0.1, 0.2, 0.3],
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(view_offset=-1), "must lie inside"),
+        (dict(view_offset=7), "must lie inside"),
+        (dict(view_cells=33, view_offset=0), "must lie inside"),
+        (dict(max_shift_cells=-1), "max_shift_cells"),
+        (dict(max_shift_cells=33), "max_shift_cells"),
+        (dict(max_turn_deg=-1.0), "max_turn_deg"),
+        (dict(max_turn_deg=45.5), "max_turn_deg"),
+        (dict(turn_step_deg=0.0), "turn_step_deg"),
+    ],
+)
+def test_bad_label_configs_are_refused(kwargs, match):
+    from mapping import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        LabelConfig(**kwargs)
+
+
+def test_boundary_label_configs_are_accepted():
+    LabelConfig(view_offset=6)  # 6 + 26 = 32: the view touches the far edge
+    LabelConfig(max_shift_cells=32, max_turn_deg=45.0)
+    LabelConfig(max_shift_cells=0, view_cells=32, view_offset=0)
+
+
+def test_positions_outside_the_grid_are_refused():
+    t = rooms((40, 40))
+    for bad in ([[-1, 0]], [[0, 9]], [[9, 0]]):
+        with pytest.raises(ValueError, match="inside the 40 x 40 grid"):
+            local_psi(t, t, np.array(bad))
+    assert local_psi(t, t, np.array([[8, 8]])).tolist() == [0.0]  # 8 + 32 = 40 fits
+    assert local_psi(t, t, np.zeros((0, 2), int)).shape == (0,)
+    with pytest.raises(Exception, match="share one grid"):
+        local_psi(t, OccupancyGrid.from_trinary(t.trinary(), 0.1), np.zeros((1, 2), int))
+
+
+def test_the_label_threshold_is_inclusive_and_moves_the_labels():
+    """A speckled map: each fragment is good exactly when its ψ_loc is at most the threshold."""
+    rng = np.random.default_rng(4)
+    t = rooms(pitch=20)
+    noisy = t.trinary().astype(int)
+    noisy[(rng.random(noisy.shape) < 0.03) & (noisy == 0)] = 100
+    g = OccupancyGrid.from_trinary(noisy, 0.05)
+    pos = np.array([[0, 0], [8, 16], [24, 24], [32, 40], [16, 8]])
+    psi = local_psi(g, t, pos)
+    assert len(set(psi.tolist())) == len(pos)  # distinct figures, so every cut below sorts them
+    for cut in np.sort(psi):
+        lab = label_fragments(g, t, pos, LabelConfig(good_psi_cells=float(cut)))
+        assert lab.good.tolist() == (psi <= cut).tolist()
+    np.testing.assert_array_equal(label_fragments(g, t, pos).good, psi <= GOOD_PSI_CELLS)
+    lab = label_fragments(g, t, pos)
+    assert len(lab) == 5 and lab.positions.tolist() == pos.tolist() and lab.psi_local.dtype == np.float32
+    np.testing.assert_array_equal(lab.map[1], g.prob[8:40, 16:48])
+    np.testing.assert_array_equal(lab.truth[3], t.prob[32:64, 40:72])
+
+
+def test_noisier_maps_have_higher_local_psi():
+    rng = np.random.default_rng(5)
+    t = rooms(pitch=20)
+    pos = every_window(t)[0][::37]
+    means = []
+    for p in (0.0, 0.02, 0.08):
+        noisy = t.trinary().astype(int)
+        noisy[(rng.random(noisy.shape) < p) & (noisy == 0)] = 100
+        means.append(float(local_psi(OccupancyGrid.from_trinary(noisy, 0.05), t, pos).mean()))
+    assert means[0] == 0.0 < means[1] < means[2]
+
+
+def test_truth_reach_limits_what_the_truth_is_asked():
+    """A wall the map never saw, 4 cells beyond what it knows, counts only when the reach covers it."""
+    truth_data = np.zeros((40, 40), int)
+    truth_data[:, 20] = 100
+    truth_data[:, 0] = 100
+    map_data = truth_data.copy()
+    map_data[:, 16:] = -1  # the map knows columns 0-15 only
+    t, g = OccupancyGrid.from_trinary(truth_data, 0.05), OccupancyGrid.from_trinary(map_data, 0.05)
+    pos = np.array([[4, 4]])  # view: columns 7-32
+    short = local_psi(g, t, pos, LabelConfig(max_shift_cells=0, truth_reach_cells=2))
+    long = local_psi(g, t, pos, LabelConfig(max_shift_cells=0, truth_reach_cells=6))
+    assert short[0] < long[0]

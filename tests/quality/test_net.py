@@ -25,16 +25,41 @@ def test_architecture_is_the_seeds():
     assert net.fc.out_features == 50 and net.dropout.p == 0.4 and net.out.out_features == 2
 
 
-@pytest.mark.parametrize("shape", [(203, 157), (32, 32), (40, 47), (31, 100), (300, 41)])
-def test_dense_matches_batched(shape):
+@pytest.mark.parametrize(
+    "shape, lattice_rows_cols",
+    [((203, 157), (22, 16)), ((32, 32), (1, 1)), ((40, 47), (2, 2)), ((300, 41), (34, 2))],
+)
+def test_dense_matches_batched(shape, lattice_rows_cols):
     net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
     prob = np.random.default_rng(1).random(shape).astype(np.float32)
     dense = dense_good_prob(net, prob)
     pos = lattice(shape)
     batched = batched_good_prob(net, extract(prob, pos)).reshape(lattice_shape(shape))
-    assert dense.shape == lattice_shape(shape)
-    if dense.size:
-        assert float(np.abs(dense - batched).max()) < 1e-4
+    # Fragments start every 8 cells and need 32: (n - 32) // 8 + 1 per side.
+    assert lattice_shape(shape) == lattice_rows_cols and dense.shape == lattice_rows_cols
+    assert float(np.abs(dense - batched).max()) < 1e-4
+
+
+def test_a_map_narrower_than_a_fragment_has_no_lattice():
+    net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
+    prob = np.random.default_rng(1).random((31, 100)).astype(np.float32)
+    assert lattice_shape((31, 100)) == (0, 9)
+    assert dense_good_prob(net, prob).shape == (0, 9)
+
+
+def test_outputs_are_poor_then_good():
+    """The seed's two outputs are {poor, good}: P(good) is the softmax's second column."""
+    from quality.net import ARCHITECTURE
+
+    assert ARCHITECTURE["classes"] == ["poor", "good"]
+    net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
+    prob = np.random.default_rng(2).random((2, 32, 32)).astype(np.float32)
+    with torch.no_grad():
+        net.out.weight.zero_()
+        net.out.bias.copy_(torch.tensor([0.0, 2.0]))  # logit of output 1 above output 0
+    want = float(torch.softmax(torch.tensor([0.0, 2.0]), 0)[1])
+    np.testing.assert_allclose(batched_good_prob(net, prob), [want, want], rtol=1e-6)
+    np.testing.assert_allclose(dense_good_prob(net, prob[0]), [[want]], rtol=1e-6)
 
 
 def test_tiling_does_not_change_the_result():

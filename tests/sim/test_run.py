@@ -9,7 +9,7 @@ import numpy as np
 import pymunk
 import pytest
 
-from mapping import ConfigError, Pose2, read_map
+from mapping import ConfigError, read_map
 from quality.metrics import picture_distance
 from sim import SimConfig, build_space, make_world, run_simulation, write_run
 
@@ -27,12 +27,11 @@ def test_outputs_and_frames(noisy_run):
     assert [r.noise_level for r in res.robots] == [0.2, 0.8]
     for r in res.robots:
         assert r.map_world.spec == res.truth.spec  # exactly on the truth's grid
-        assert r.map_to_world == r.start_pose_world
         assert r.trajectory.true.shape == r.trajectory.est.shape == (len(r.trajectory.t_s), 3)
         assert np.allclose(r.trajectory.est[0], 0.0)  # the map frame starts at the start pose
-        assert np.allclose(r.trajectory.true[0], r.start_pose_world)
+        assert np.allclose(r.trajectory.true[0], r.map_to_world)  # ... which is the true start
         assert r.map.known.any()
-    a, b = (r.start_pose_world for r in res.robots)
+    a, b = (r.map_to_world for r in res.robots)
     assert math.dist(a[:2], b[:2]) > 1.0
 
 
@@ -50,7 +49,9 @@ def test_robots_never_cross_walls(noisy_run):
 def test_robots_pushing_into_a_wall_stay_out(tmp_path):
     # A random walker in a small maze for a while: every pose stays inside the walls.
     res = run_simulation(
-        SimConfig(world="maze-v0", robots=3, duration_s=15.0, resolution_m=0.1, controller="random", seed=5)
+        SimConfig(
+            world="maze-v0", robot_count=3, duration_s=15.0, resolution_m=0.1, controller="random", seed=5
+        )
     )
     space = build_space(res.world)
     for r in res.robots:
@@ -80,7 +81,7 @@ def test_noise_raises_psi():
                     world="office-v0",
                     duration_s=20.0,
                     resolution_m=0.1,
-                    robots=1,
+                    robot_count=1,
                     noise_levels=level,
                     seed=seed,
                     world_seed=seed,
@@ -111,11 +112,11 @@ def test_same_seed_same_bytes(tmp_path):
 
 
 def test_world_seed_and_seed_are_independent():
-    a = run_simulation(SimConfig(**{**SHORT, "duration_s": 1.0}, robots=1, seed=1, world_seed=0))
-    b = run_simulation(SimConfig(**{**SHORT, "duration_s": 1.0}, robots=1, seed=2, world_seed=0))
-    c = run_simulation(SimConfig(**{**SHORT, "duration_s": 1.0}, robots=1, seed=1, world_seed=1))
+    a = run_simulation(SimConfig(**{**SHORT, "duration_s": 1.0}, robot_count=1, seed=1, world_seed=0))
+    b = run_simulation(SimConfig(**{**SHORT, "duration_s": 1.0}, robot_count=1, seed=2, world_seed=0))
+    c = run_simulation(SimConfig(**{**SHORT, "duration_s": 1.0}, robot_count=1, seed=1, world_seed=1))
     assert a.truth == b.truth and a.truth != c.truth
-    assert a.robots[0].start_pose_world != b.robots[0].start_pose_world
+    assert a.robots[0].map_to_world != b.robots[0].map_to_world
 
 
 def test_written_files_read_back(tmp_path, noisy_run):
@@ -127,7 +128,7 @@ def test_written_files_read_back(tmp_path, noisy_run):
         own = read_map(tmp_path / r["map"])
         world = read_map(tmp_path / r["map_world"])
         assert world.spec == read_map(tmp_path / "ground_truth.yaml").spec
-        assert Pose2(*r["map_to_world"]) == Pose2(*r["start_pose_world"])
+        assert "start_pose_world" not in r  # it always equalled map_to_world
         assert own.known.any()
         traj = np.loadtxt(tmp_path / r["trajectory"], delimiter=",", skiprows=1)
         assert traj.shape[1] == 7
@@ -138,7 +139,7 @@ def test_written_files_read_back(tmp_path, noisy_run):
     [
         (dict(robots=2, noise_levels=(0.1, 0.2, 0.3)), "3 noise levels for 2 robots"),
         (dict(noise_levels=1.2), r"\[0, 1\]"),
-        (dict(robots=0), "robots must be"),
+        (dict(robot_count=0), "robot_count must be"),
         (dict(resolution_m=2.0), "resolution_m"),
         (dict(controller="wander"), "unknown controller"),
         (dict(seed=-1), "seed"),
@@ -155,7 +156,7 @@ def test_domain_randomisation_knobs():
     res = run_simulation(
         SimConfig(
             world="cave-v0",
-            robots=1,
+            robot_count=1,
             duration_s=2.0,
             resolution_m=0.025,
             laser=LaserConfig(beams=90, range_max_m=4.0, rate_hz=5.0),
@@ -163,4 +164,5 @@ def test_domain_randomisation_knobs():
     )
     assert res.truth.resolution_m == 0.025 and res.robots[0].map.resolution_m == 0.025
     assert len(res.robots[0].trajectory.t_s) == 10
-    make_world("cave-v0", 7)
+    # The world seed is a knob too: another seed is another cave (the run used world seed 0).
+    assert not np.array_equal(make_world("cave-v0", 7).segments, res.world.segments)

@@ -42,15 +42,22 @@ def test_truth_is_closed_and_has_three_classes(wid):
 
 
 def test_truth_free_is_what_the_starts_reach(tmp_path):
-    # Two closed rooms; a robot in the left one reaches only the left one.
+    # Two closed rooms of equal size; a robot in the left one reaches only the left one.
     path = tmp_path / "rooms.yaml"
     path.write_text("segments: [[0,0,4,0],[4,0,4,2],[4,2,0,2],[0,2,0,0],[2,0,2,2]]\n")
     world = world_from_yaml(path)
-    both = ground_truth(world, 0.05)
     left = ground_truth(world, 0.05, starts_xy=[(1.0, 1.0)])
-    assert left.free.sum() < both.free.sum() or both.free.sum() < 2 * left.free.sum()
+    right = ground_truth(world, 0.05, starts_xy=[(3.0, 1.0)])
+    both = ground_truth(world, 0.05, starts_xy=[(1.0, 1.0), (3.0, 1.0)])
+    assert left.free.sum() > 0 and left.free.sum() == pytest.approx(right.free.sum(), rel=0.05)
+    assert not (left.free & right.free).any()
+    np.testing.assert_array_equal(both.free, left.free | right.free)
     xy = left.cell_to_world(np.argwhere(left.free) + 0.5)
     assert xy[:, 0].max() < 2.0
+    assert right.cell_to_world(np.argwhere(right.free) + 0.5)[:, 0].min() > 2.0
+    # Without starts the truth is the world's interior: here the larger of the two rooms, one room.
+    default = ground_truth(world, 0.05).free
+    assert np.array_equal(default, left.free) or np.array_equal(default, right.free)
 
 
 def test_yaml_unknown_key_suggests_the_nearest(tmp_path):
