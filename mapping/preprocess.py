@@ -20,8 +20,6 @@ from mapping.grid import FREE_THRESH, OCCUPIED_THRESH, OccupancyGrid, Pose2
 SHADE_TOLERANCE = 2
 #: Below this share of observed pixels, dark (occupied) pixels count as absent.
 MIN_WALL_SHARE = 0.002
-#: Images smaller than this on a side are left alone (no frame to read the unknown grey from).
-MIN_SIDE_CELLS = 16
 
 
 @dataclass(frozen=True)
@@ -85,7 +83,7 @@ def normalize_shades(
     hist = np.bincount(g.ravel(), minlength=256)
     unknown = _border_mode(g)
     in_use = np.flatnonzero(hist >= max(1, g.size // 1000))
-    if unknown is None or (in_use.size and unknown >= in_use.max()):
+    if in_use.size and unknown >= in_use.max():
         return out, np.zeros(g.shape, bool), ShadeReport(None, False, False)
     occ_max_pixel = 255.0 * (1.0 - occupied_thresh)  # darker than this reads occupied
     near_unknown = np.abs(g - unknown) <= SHADE_TOLERANCE

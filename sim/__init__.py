@@ -9,7 +9,6 @@ from sim.noise import PRESET_LEVELS, PRESETS, NoiseProfile
 from sim.run import (
     PHYSICS_DT_S,
     ROBOT_RADIUS_M,
-    TIMING_KEYS,
     RobotResult,
     SimConfig,
     SimObserver,
@@ -37,7 +36,6 @@ __all__ = [
     "PRESETS",
     "PRESET_LEVELS",
     "ROBOT_RADIUS_M",
-    "TIMING_KEYS",
     "WORLDS",
     "FrontierExplorer",
     "LaserConfig",

@@ -52,8 +52,6 @@ CAST_RESOLUTION_M = 0.05
 FREE_LIMIT_M = 3.0
 #: The map canvas reaches this far beyond the world, so drift and jumps stay on it.
 MAP_MARGIN_M = 4.0
-#: Timing fields of run.json (the only ones that differ between reruns of one seed).
-TIMING_KEYS = ("timing",)
 
 
 @dataclass(frozen=True)
@@ -66,7 +64,7 @@ class SimConfig:
 
     world: str | Path = "office-v0"
     world_seed: int = 0
-    robots: int = 2
+    robot_count: int = 2
     noise_levels: float | tuple[float, ...] = 0.0
     seed: int = 0
     duration_s: float = 60.0
@@ -78,20 +76,21 @@ class SimConfig:
     image_resolution_m: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.robots, bool) or not isinstance(self.robots, int | np.integer) or self.robots < 1:
-            raise ConfigError(f"robots must be an integer >= 1, got robots={self.robots!r}")
+        n = self.robot_count
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ConfigError(f"robot_count must be an integer >= 1, got robot_count={self.robot_count!r}")
         levels = self.noise_levels
         levels = (levels,) if isinstance(levels, int | float | np.number) else tuple(levels)
         levels = tuple(check_level(v) for v in levels)
         if len(levels) == 1:
-            levels = levels * int(self.robots)
-        if len(levels) != self.robots:
+            levels = levels * int(self.robot_count)
+        if len(levels) != self.robot_count:
             raise ConfigError(
-                f"got {len(levels)} noise levels for {self.robots} robots; give one, or one per robot"
+                f"got {len(levels)} noise levels for {self.robot_count} robots; give one, or one per robot"
             )
         object.__setattr__(self, "noise_levels", levels)
-        if self.noise is not None and len(self.noise) != self.robots:
-            raise ConfigError(f"got {len(self.noise)} noise profiles for {self.robots} robots")
+        if self.noise is not None and len(self.noise) != self.robot_count:
+            raise ConfigError(f"got {len(self.noise)} noise profiles for {self.robot_count} robots")
         for name in ("seed", "world_seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
@@ -139,12 +138,13 @@ class RobotResult:
 
     ``map`` is in the robot's own frame; ``map_world`` is ``map`` warped by the
     TRUE ``map_to_world`` onto the truth's grid (same shape, resolution, origin).
+    A robot's map frame starts at its start pose, as a real robot's does, so
+    ``map_to_world`` is also its true start pose in the world.
     """
 
     name: str
     noise_level: float | None
     noise: NoiseProfile
-    start_pose_world: Pose2
     map_to_world: Pose2
     map: OccupancyGrid
     map_world: OccupancyGrid
@@ -259,10 +259,10 @@ def run_simulation(
     world = make_world(cfg.world, cfg.world_seed, image_resolution_m=cfg.image_resolution_m)
     laser = cfg.laser
     ss = np.random.SeedSequence(cfg.seed)
-    start_ss, surface_ss, *robot_ss = ss.spawn(2 + cfg.robots)
+    start_ss, surface_ss, *robot_ss = ss.spawn(2 + cfg.robot_count)
     starts = sample_starts(
         world,
-        cfg.robots,
+        cfg.robot_count,
         np.random.default_rng(start_ss),
         robot_radius_m=ROBOT_RADIUS_M,
         resolution_m=min(cfg.resolution_m, 0.05),
@@ -376,7 +376,6 @@ def run_simulation(
                 name=r.name,
                 noise_level=cfg.noise_levels[k] if cfg.noise is None else profiles[k].level,  # type: ignore[index]
                 noise=profiles[k],
-                start_pose_world=starts[k],
                 map_to_world=starts[k],
                 map=own,
                 map_world=resample_onto(own, truth.spec, starts[k]),
@@ -437,7 +436,6 @@ def run_json(result: SimResult) -> dict:
                 "name": r.name,
                 "noise_level": r.noise_level,
                 "noise": r.noise.as_dict(),
-                "start_pose_world": list(r.start_pose_world),
                 "map_to_world": list(r.map_to_world),
                 "map": f"{r.name}.yaml",
                 "map_world": f"{r.name}.world.yaml",

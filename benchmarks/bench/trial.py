@@ -58,7 +58,7 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         SimConfig(
             world=spec.world,
             world_seed=spec.world_seed,
-            robots=len(spec.noise_levels),
+            robot_count=len(spec.noise_levels),
             noise_levels=spec.noise_levels,
             seed=spec.seed,
             duration_s=spec.duration_s,

@@ -74,7 +74,7 @@ def simulate(
     cfg = SimConfig(
         world=world,
         world_seed=world_seed,
-        robots=robots,
+        robot_count=robots,
         noise_levels=levels,
         seed=seed,
         duration_s=duration,

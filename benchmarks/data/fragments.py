@@ -247,7 +247,7 @@ def _simulate(
         SimConfig(
             world=job.world,
             world_seed=job.world_seed,
-            robots=job.robots,
+            robot_count=job.robots,
             noise_levels=job.noise_levels,
             noise=noise,
             seed=job.sim_seed,

@@ -80,7 +80,7 @@ def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisatio
                 cfg = SimConfig(
                     world=world,
                     world_seed=world_seed,
-                    robots=1,
+                    robot_count=1,
                     noise_levels=(level,),
                     noise=(NoiseProfile.from_level(level).with_perfect_localisation(),)
                     if perfect_localisation

@@ -29,7 +29,7 @@ def calibrate(seeds: int = 6, duration_s: float = 60.0, world: str = "office-v0"
                 SimConfig(
                     world=world,
                     world_seed=seed,
-                    robots=1,
+                    robot_count=1,
                     noise_levels=lv,
                     seed=seed,
                     duration_s=duration_s,
@@ -81,7 +81,7 @@ def picture(path: str, levels=(0.0, 0.5, 1.0), seed: int = 0, duration_s: float 
         res = run_simulation(
             SimConfig(
                 world="office-v0",
-                robots=1,
+                robot_count=1,
                 noise_levels=lv,
                 seed=seed,
                 duration_s=duration_s,

@@ -24,7 +24,7 @@ def main() -> None:
     for n in (int(v) for v in args.robots.split(",")):
         cfg = SimConfig(
             world="office-v0",
-            robots=n,
+            robot_count=n,
             noise_levels=0.5,
             seed=0,
             duration_s=args.duration,

@@ -18,7 +18,7 @@ SHORT = dict(world="office-v0", duration_s=12.0, resolution_m=0.1)
 
 @pytest.fixture(scope="module")
 def noisy_run():
-    return run_simulation(SimConfig(**SHORT, robots=2, noise_levels=(0.2, 0.8), seed=3))
+    return run_simulation(SimConfig(**SHORT, robot_count=2, noise_levels=(0.2, 0.8), seed=3))
 
 
 def test_outputs_and_frames(noisy_run):
@@ -64,7 +64,7 @@ def test_robots_pushing_into_a_wall_stay_out(tmp_path):
 
 
 def test_level_zero_map_is_close_to_the_truth():
-    res = run_simulation(SimConfig(**SHORT, robots=1, noise_levels=0.0, seed=1))
+    res = run_simulation(SimConfig(**SHORT, robot_count=1, noise_levels=0.0, seed=1))
     mw = res.robots[0].map_world
     psi = picture_distance(res.truth, mw, mask=mw.known)
     assert psi.psi_cells < 1.5
@@ -95,7 +95,7 @@ def test_noise_raises_psi():
 
 
 def test_same_seed_same_bytes(tmp_path):
-    cfg = SimConfig(**SHORT, robots=2, noise_levels=(0.3, 0.7), seed=11)
+    cfg = SimConfig(**SHORT, robot_count=2, noise_levels=(0.3, 0.7), seed=11)
     for name in ("a", "b"):
         write_run(run_simulation(cfg), tmp_path / name)
     files = sorted(p.name for p in (tmp_path / "a").iterdir())
@@ -106,7 +106,7 @@ def test_same_seed_same_bytes(tmp_path):
             a, b = (json.loads(x) for x in (a, b))
             a.pop("timing"), b.pop("timing")
         assert a == b, f
-    other = run_simulation(SimConfig(**SHORT, robots=2, noise_levels=(0.3, 0.7), seed=12))
+    other = run_simulation(SimConfig(**SHORT, robot_count=2, noise_levels=(0.3, 0.7), seed=12))
     write_run(other, tmp_path / "c")
     assert (tmp_path / "c" / "robot_0.pgm").read_bytes() != (tmp_path / "a" / "robot_0.pgm").read_bytes()
 
@@ -137,7 +137,7 @@ def test_written_files_read_back(tmp_path, noisy_run):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(robots=2, noise_levels=(0.1, 0.2, 0.3)), "3 noise levels for 2 robots"),
+        (dict(robot_count=2, noise_levels=(0.1, 0.2, 0.3)), "3 noise levels for 2 robots"),
         (dict(noise_levels=1.2), r"\[0, 1\]"),
         (dict(robot_count=0), "robot_count must be"),
         (dict(resolution_m=2.0), "resolution_m"),

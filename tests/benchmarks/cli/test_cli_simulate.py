@@ -113,7 +113,7 @@ def _err_line(err: str) -> str:
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (["--world", "nowhere-v9"], "valid: office-v0"),
+        (["--world", "nowhere-v9"], "valid: cave-v0, maze-v0, office-v0"),
         (["--noise", "1.5"], "[0, 1]"),
         (["--noise", "-0.1"], "[0, 1]"),
         (["--noise", "0.1,0.2,0.3", "--robots", "2"], "3 levels for 2 robots"),
