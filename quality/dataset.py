@@ -1,7 +1,7 @@
 """Labelled-fragment datasets on disk: ``.npz`` shards plus a ``manifest.json``.
 
-``benchmarks.data.fragments`` (orchestration: simulate, then label) writes them;
-training reads them. A shard holds one split's fragments as arrays; the
+:func:`write_dataset` writes them (``benchmarks.data.fragments`` simulates and
+labels the maps and hands them here); training reads them. A shard holds one split's fragments as arrays; the
 manifest lists the shards of each split with its worlds, counts and label
 balance. The manifest's SHA-256 identifies a dataset in a model checkpoint.
 """
@@ -12,6 +12,7 @@ import hashlib
 import io
 import json
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,6 +66,94 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray]) -> Path:
     """Write one shard atomically."""
     atomic_write_bytes(path, shard_bytes(arrays))
     return Path(path)
+
+
+def label_balance(good: np.ndarray, noise: np.ndarray) -> dict[str, dict]:
+    """Fragments and share of good labels per noise level."""
+    out = {}
+    for lv in np.unique(noise):
+        sel = noise == lv
+        out[f"{float(lv):.2f}"] = {
+            "fragments": int(sel.sum()),
+            "good": int(good[sel].sum()),
+            "good_share": float(good[sel].mean()),
+        }
+    return out
+
+
+def _balanced(parts: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """As many poor as good fragments, drawn at random, in their original order."""
+    good = parts["good"].astype(bool)
+    n = int(min(good.sum(), (~good).sum()))
+    keep = np.sort(
+        np.concatenate(
+            [rng.permutation(np.flatnonzero(good))[:n], rng.permutation(np.flatnonzero(~good))[:n]]
+        )
+    )
+    return {k: v[keep] for k, v in parts.items()}
+
+
+#: The per-fragment arrays each labelled map brings to :func:`write_dataset`.
+MAP_FIELDS = tuple(k for k in SHARD_FIELDS if k != "map_index")
+
+
+def write_dataset(
+    out_dir: str | Path,
+    maps: Sequence[dict],
+    *,
+    header: dict,
+    balance_rng: np.random.Generator | None = None,
+    shard_fragments: int = 8192,
+) -> dict:
+    """Write the shards and ``manifest.json`` of labelled maps; returns the manifest.
+
+    ``maps`` holds one dict per robot map, in a fixed order: ``record`` (what
+    the manifest lists about the map: at least ``split``, ``world`` and
+    ``world_seed``) and the arrays of :data:`MAP_FIELDS`. ``header`` (seed,
+    configs) goes into the manifest as it is. With ``balance_rng``, each split
+    keeps as many poor as good fragments. Every file is written atomically,
+    the manifest last, so a folder with a manifest is whole.
+    """
+    out_dir = Path(out_dir)
+    records, splits, balance = [], {}, {}
+    for split in SPLITS:
+        pieces = [m for m in maps if m["record"]["split"] == split]
+        for p in pieces:
+            p["record"]["map_index"] = len(records)
+            records.append(p["record"])
+        parts = {k: np.concatenate([p[k] for p in pieces]) for k in MAP_FIELDS}
+        parts["map_index"] = np.concatenate(
+            [np.full(len(p["good"]), p["record"]["map_index"], np.int32) for p in pieces]
+        )
+        balance[split] = {"before_balancing": label_balance(parts["good"], parts["noise_level"])}
+        if balance_rng is not None:
+            parts = _balanced(parts, balance_rng)
+        balance[split]["kept"] = label_balance(parts["good"], parts["noise_level"])
+        shards = []
+        for k, i in enumerate(range(0, len(parts["good"]), shard_fragments)):
+            name = f"{split}-{k:03d}.npz"
+            write_shard(out_dir / name, {key: v[i : i + shard_fragments] for key, v in parts.items()})
+            shards.append(name)
+        recs = [p["record"] for p in pieces]
+        splits[split] = {
+            "world_ids": sorted({r["world"] for r in recs}),
+            "worlds": sorted({f"{r['world']}@{r['world_seed']}" for r in recs}),
+            "world_seeds": sorted({r["world_seed"] for r in recs}),
+            "maps": len(recs),
+            "fragments": int(len(parts["good"])),
+            "good": int(parts["good"].sum()),
+            "shards": shards,
+        }
+    manifest = {
+        "format": DATASET_FORMAT,
+        "version": DATASET_VERSION,
+        **header,
+        "splits": splits,
+        "label_balance": balance,
+        "maps": records,
+    }
+    atomic_write_bytes(out_dir / "manifest.json", (json.dumps(manifest, indent=1) + "\n").encode())
+    return manifest
 
 
 def read_manifest(data_dir: str | Path) -> dict:

@@ -15,7 +15,7 @@ import math
 from collections import defaultdict
 
 import numpy as np
-from scipy.stats import wilcoxon
+from scipy.stats import bootstrap, wilcoxon
 
 from merge import METHODS
 
@@ -23,16 +23,23 @@ BOOTSTRAP_RESAMPLES = 2000
 
 
 def bootstrap_ci(values: np.ndarray, *, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap CI of the mean.
+    """Percentile bootstrap CI of the mean (``scipy.stats.bootstrap``, seeded); one value is its own CI.
 
     >>> bootstrap_ci(np.array([1.0, 1.0, 1.0]))
     (1.0, 1.0)
     """
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(values), (BOOTSTRAP_RESAMPLES, len(values)))
-    means = values[idx].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
+    values = np.asarray(values, np.float64)
+    if len(values) < 2:
+        return float(values.mean()), float(values.mean())
+    ci = bootstrap(
+        (values,),
+        np.mean,
+        confidence_level=level,
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    ).confidence_interval
+    return float(ci.low), float(ci.high)
 
 
 def paired_p_value(a: np.ndarray, b: np.ndarray) -> float:

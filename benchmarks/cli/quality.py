@@ -35,7 +35,10 @@ def fragments(
     ] = None,
     balance: Annotated[bool, typer.Option("--balance", help="Keep as many poor as good fragments.")] = False,
     source: Annotated[
-        str, typer.Option("--source", help="'sim' (simulate) or 'synthetic' (corrupt true maps; fast).")
+        str,
+        typer.Option(
+            "--source", help="'sim' (simulate) or 'synthetic' (defects painted on true maps; for tests)."
+        ),
     ] = "sim",
     max_shift: Annotated[
         int | None,

@@ -16,15 +16,12 @@ and hands every (map, truth) pair to the pure labelling function
   on its way back in via ``mapping.read_map`` exactly as a real PGM does, and
   half the maps turned by a random angle (map and truth together).
 * **Sources.** ``sim`` (the default) runs :func:`sim.run_simulation`;
-  ``synthetic`` corrupts true maps directly with noise-level-scaled defects
-  (speckle, thick and doubled walls, drifted blocks, holes). It needs no
-  simulation, so it is fast: for tests, and for a first model before a
-  simulator run is affordable.
+  ``synthetic`` paints defects onto true maps (:func:`quality.corrupt.corrupted`)
+  instead: fast, for tests only, and not a second noise model.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import tempfile
 import warnings
@@ -32,26 +29,24 @@ from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from benchmarks.bench.executors import check_executor, run_all
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import (
-    LOGODDS_LIMIT,
     ConfigError,
     MapWarning,
     OccupancyGrid,
     Pose2,
-    atomic_write_bytes,
     check_writable_dir,
     read_map,
     resample_onto,
     union_canvas,
     write_map,
 )
-from mapping.io import UNKNOWN_PIXEL, grid_to_pixels
-from quality.dataset import DATASET_FORMAT, DATASET_VERSION, SPLITS, write_shard
+from mapping.io import UNKNOWN_PIXEL, encode_pgm, grid_to_pixels
+from quality.corrupt import corrupted
+from quality.dataset import SPLITS, write_dataset
 from quality.fragments import qualifying_windows, random_positions, to_model_resolution
 from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG, LabelConfig, label_fragments
 
@@ -178,8 +173,7 @@ def as_published(grid: OccupancyGrid, *, trinary: bool, unknown_grey: int) -> Oc
         if unknown_grey != UNKNOWN_PIXEL:
             pixels = grid_to_pixels(grid, mode)
             pixels[pixels == UNKNOWN_PIXEL] = unknown_grey
-            head = f"P5\n{pixels.shape[1]} {pixels.shape[0]}\n255\n".encode("ascii")
-            pgm.write_bytes(head + pixels.tobytes())
+            pgm.write_bytes(encode_pgm(pixels))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", MapWarning)
             return read_map(yaml_path)
@@ -196,37 +190,6 @@ def rotate_pair(
     return resample_onto(grid, spec, pose), resample_onto(truth, spec, pose)
 
 
-def synthetic_map(truth: OccupancyGrid, level: float, rng: np.random.Generator) -> OccupancyGrid:
-    """A corrupted copy of ``truth`` whose defects grow with ``level`` in [0, 1] (the ``synthetic`` source).
-
-    Observed area: the truth's known cells inside random blobs (frontiers).
-    Defects: blocks of the map drifted by up to ``3 * level`` cells and laid
-    over the rest (doubled walls), walls thickened, speckle in free space,
-    holes in walls.
-    """
-    h, w = truth.shape
-    occ, free = truth.occupied.copy(), truth.free.copy()
-    blobs = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), max(h, w) / 12)
-    observed = blobs > np.quantile(blobs, rng.uniform(0.0, 0.4))
-    block = 48
-    for r in range(0, h, block):
-        for c in range(0, w, block):
-            if rng.random() < level:
-                dr, dc = (int(v) for v in rng.integers(-3, 4, 2) * level)
-                src = np.roll(truth.occupied, (dr, dc), axis=(0, 1))[r : r + block, c : c + block]
-                occ[r : r + block, c : c + block] |= src
-    if rng.random() < level:
-        occ = cv2.dilate(occ.astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool)
-    occ |= free & (rng.random((h, w)) < 0.03 * level**2)
-    occ &= ~(rng.random((h, w)) < 0.15 * level)
-    free &= ~occ
-    lo = np.zeros((h, w), np.float32)
-    strength = rng.uniform(1.5, LOGODDS_LIMIT, (h, w)).astype(np.float32)
-    lo[free & observed] = -strength[free & observed]
-    lo[occ & observed] = strength[occ & observed]
-    return truth.with_logodds(lo)
-
-
 # -- one map ---------------------------------------------------------------------------
 def _simulate(
     job: MapJob, *, perfect_localisation: bool = False
@@ -237,7 +200,7 @@ def _simulate(
 
         truth = ground_truth(make_world(job.world, job.world_seed), job.resolution_m)
         rng = np.random.default_rng(job.sim_seed)
-        return truth, [(synthetic_map(truth, lv, rng), lv) for lv in job.noise_levels]
+        return truth, [(corrupted(truth, lv, rng), lv) for lv in job.noise_levels]
     from sim import LaserConfig, NoiseProfile, SimConfig, run_simulation
 
     noise = None
@@ -320,30 +283,6 @@ def label_job(job: MapJob, label_config: LabelConfig = DEFAULT_LABELS) -> list[d
 
 
 # -- the whole dataset -----------------------------------------------------------------
-def _balance(parts: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
-    good = parts["good"].astype(bool)
-    n = int(min(good.sum(), (~good).sum()))
-    keep = np.sort(
-        np.concatenate(
-            [rng.permutation(np.flatnonzero(good))[:n], rng.permutation(np.flatnonzero(~good))[:n]]
-        )
-    )
-    return {k: v[keep] for k, v in parts.items()}
-
-
-def label_balance(good: np.ndarray, noise: np.ndarray) -> dict[str, dict]:
-    """Fragments and share of good labels per noise level."""
-    out = {}
-    for lv in np.unique(noise):
-        sel = noise == lv
-        out[f"{float(lv):.2f}"] = {
-            "fragments": int(sel.sum()),
-            "good": int(good[sel].sum()),
-            "good_share": float(good[sel].mean()),
-        }
-    return out
-
-
 def generate(
     config: FragmentsConfig,
     out_dir: str | Path,
@@ -373,49 +312,14 @@ def generate(
         results[order[id(job)]] = res
         if progress:
             progress(1)
-    records, splits, balance = [], {}, {}
-    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 1]))
-    for split in SPLITS:
-        pieces = [p for job, res in zip(jobs, results, strict=True) if job.split == split for p in res]
-        for p in pieces:
-            p["record"]["map_index"] = len(records)
-            records.append(p["record"])
-        parts = {
-            k: np.concatenate([p[k] for p in pieces])
-            for k in ("map", "truth", "psi_local", "good", "noise_level")
-        }
-        parts["map_index"] = np.concatenate(
-            [np.full(len(p["good"]), p["record"]["map_index"], np.int32) for p in pieces]
-        )
-        balance[split] = {"before_balancing": label_balance(parts["good"], parts["noise_level"])}
-        if config.balance:
-            parts = _balance(parts, rng)
-        balance[split]["kept"] = label_balance(parts["good"], parts["noise_level"])
-        shards = []
-        for k, i in enumerate(range(0, len(parts["good"]), SHARD_FRAGMENTS)):
-            name = f"{split}-{k:03d}.npz"
-            write_shard(out_dir / name, {key: v[i : i + SHARD_FRAGMENTS] for key, v in parts.items()})
-            shards.append(name)
-        split_jobs = [j for j in jobs if j.split == split]
-        splits[split] = {
-            "world_ids": sorted({j.world for j in split_jobs}),
-            "worlds": sorted({f"{j.world}@{j.world_seed}" for j in split_jobs}),
-            "world_seeds": sorted({j.world_seed for j in split_jobs}),
-            "maps": sum(len(r) for j, r in zip(jobs, results, strict=True) if j.split == split),
-            "fragments": int(len(parts["good"])),
-            "good": int(parts["good"].sum()),
-            "shards": shards,
-        }
-    manifest = {
-        "format": DATASET_FORMAT,
-        "version": DATASET_VERSION,
+    maps = [piece for res in results for piece in res]
+    header = {
         "seed": config.seed,
         "config": asdict(config),
         "label_config": asdict(label_config),
         "eval_seed_min": EVAL_SEED_MIN,
-        "splits": splits,
-        "label_balance": balance,
-        "maps": records,
     }
-    atomic_write_bytes(out_dir / "manifest.json", (json.dumps(manifest, indent=1) + "\n").encode())
-    return manifest
+    balance_rng = np.random.default_rng(np.random.SeedSequence([config.seed, 1])) if config.balance else None
+    return write_dataset(
+        out_dir, maps, header=header, balance_rng=balance_rng, shard_fragments=SHARD_FRAGMENTS
+    )
