@@ -188,17 +188,51 @@ def test_unknown_estimator_and_detector_are_errors():
         estimate_features(g, g, detector="surf")
 
 
-@pytest.mark.parametrize("estimator", ["orb-v0", "sift-v0"])
-def test_feature_estimators_find_a_shift(estimator):
-    g = room((80, 100))
-    p = Pose2(0.3, -0.2, 0.0)
+def cluttered(seed=0) -> OccupancyGrid:
+    """A 160 x 200 room with 14 random three-sided boxes: corners enough for ORB's 31-pixel patches."""
+    rng = np.random.default_rng(seed)
+    d = np.zeros((160, 200), int)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    for _ in range(14):
+        r, c = rng.integers(5, 140), rng.integers(5, 180)
+        h, w = rng.integers(3, 20), rng.integers(3, 20)
+        d[r : r + h, c] = d[r, c : c + w] = d[r : r + h, c + w] = 100
+    return OccupancyGrid.from_trinary(d, 0.05)
+
+
+@pytest.mark.parametrize("estimator, yaw", [("orb-v0", 0.0), ("orb-v0", 0.4), ("sift-v0", 0.0)])
+def test_feature_estimators_find_a_rigid_copy(estimator, yaw):
+    g = cluttered()
+    p = Pose2(0.3, -0.2, yaw)
     al = estimate(g, moved(g, p), estimator)
-    assert al.estimator == estimator and set(al.details) >= {"keypoints", "matches", "ransac_inliers"}
     true = p.inverse()
-    if al.confidence >= DEFAULT_MIN_CONFIDENCE:  # the baseline may miss, but then it must say so
-        assert math.hypot(al.pose.x - true.x, al.pose.y - true.y) < 0.1
-        assert abs(wrap_angle(al.pose.yaw - true.yaw)) < 0.03
-        assert al.details["ransac_inliers"] >= 3 and 0 < al.details["feature_confidence"]
+    assert al.estimator == estimator and al.confidence > 0.9
+    assert math.hypot(al.pose.x - true.x, al.pose.y - true.y) < 0.03
+    assert abs(wrap_angle(al.pose.yaw - true.yaw)) < 0.01
+    d = al.details
+    assert len(d["keypoints"]) == 2 and min(d["keypoints"]) >= 2
+    assert 3 <= d["ransac_inliers"] <= d["matches"]
+    # OpenCV stitching's figure, the one multirobot_map_merge thresholds.
+    assert d["feature_confidence"] == pytest.approx(d["ransac_inliers"] / (8 + 0.3 * d["matches"]))
+    assert d["confidence"] == al.confidence and d["inlier_ratio"] > 0.95
+
+
+def test_a_feature_miss_is_flagged():
+    """SIFT loses this map turned by 0.4 rad (measured: confidence 0); a miss must not be trusted."""
+    g = cluttered()
+    p = Pose2(0.3, -0.2, 0.4)
+    al = estimate(g, moved(g, p), "sift-v0")
+    accurate = abs(wrap_angle(al.pose.yaw - p.inverse().yaw)) < 0.01
+    assert accurate or al.confidence < DEFAULT_MIN_CONFIDENCE
+
+
+def test_feature_estimators_keep_the_frames_of_the_origins():
+    """B is A's map with its origin 1.5 m east, 0.5 m south: B's frame lies at (-1.5, 0.5) in A's."""
+    g = cluttered()
+    b = OccupancyGrid(g.logodds, g.resolution_m, Pose2(1.5, -0.5, 0.0))
+    for est in ("orb-v0", "sift-v0"):
+        al = estimate(g, b, est)
+        assert al.pose.x == pytest.approx(-1.5, abs=0.02) and al.pose.y == pytest.approx(0.5, abs=0.02), est
 
 
 def test_featureless_maps_give_zero_confidence_at_identity():

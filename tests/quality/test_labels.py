@@ -257,3 +257,33 @@ def test_truth_reach_limits_what_the_truth_is_asked():
     short = local_psi(g, t, pos, LabelConfig(max_shift_cells=0, truth_reach_cells=2))
     long = local_psi(g, t, pos, LabelConfig(max_shift_cells=0, truth_reach_cells=6))
     assert short[0] < long[0]
+
+
+def test_true_region_quality_follows_the_labels_and_the_config():
+    rng = np.random.default_rng(6)
+    t = rooms((96, 96), pitch=16)
+    noisy = t.trinary().astype(int)
+    noisy[(rng.random(noisy.shape) < 0.04) & (noisy == 0)] = 100
+    g = OccupancyGrid.from_trinary(noisy, 0.05)
+    region = true_region_quality(g, t)
+    assert np.nanmean(region) < np.nanmean(true_region_quality(t, t)) == 1.0
+    assert np.nanmin(region) < 1.0 and np.nanmax(region) <= 1.0
+    # A laxer threshold calls every fragment good; a stricter one fewer than the default.
+    lax = true_region_quality(g, t, config=LabelConfig(good_psi_cells=1000.0))
+    strict = true_region_quality(g, t, config=LabelConfig(good_psi_cells=0.0))
+    assert np.nanmin(lax) == 1.0 and np.nanmean(strict) < np.nanmean(region)
+    np.testing.assert_array_equal(np.isnan(lax), np.isnan(region))
+
+
+def test_true_region_quality_at_another_model_resolution():
+    """At 0.1 m a 0.05 m map is judged on half as many cells: 32-cell fragments cover twice the span."""
+    rng = np.random.default_rng(7)
+    t = rooms((128, 128), pitch=20)
+    noisy = t.trinary().astype(int)
+    noisy[(rng.random(noisy.shape) < 0.03) & (noisy == 0)] = 100
+    g = OccupancyGrid.from_trinary(noisy, 0.05)
+    fine, coarse = true_region_quality(g, t), true_region_quality(g, t, resolution_m=0.1)
+    assert fine.shape == coarse.shape == g.shape
+    assert not np.array_equal(np.isnan(fine), np.isnan(coarse)) or not np.allclose(
+        np.nan_to_num(fine), np.nan_to_num(coarse)
+    )
