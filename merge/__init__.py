@@ -28,10 +28,11 @@ from merge.pipeline import (
     region_qualities,
     warp_field,
 )
-from merge.rules import METHODS, RULES, Fusion, MergeRule, RuleParams, get_rule, merge_aligned
+from merge.rules import DEFAULT_METHOD, METHODS, RULES, Fusion, MergeRule, RuleParams, get_rule, merge_aligned
 
 __all__ = [
     "DEFAULT_ESTIMATOR",
+    "DEFAULT_METHOD",
     "DEFAULT_MIN_CONFIDENCE",
     "ESTIMATORS",
     "METHODS",

@@ -45,7 +45,7 @@ from merge.align import (
     check_confidence,
     estimate,
 )
-from merge.rules import DEFAULT_PARAMS, Fusion, RuleParams, get_rule, merge_aligned
+from merge.rules import DEFAULT_METHOD, DEFAULT_PARAMS, Fusion, RuleParams, get_rule, merge_aligned
 
 _IDENTITY = Pose2(0.0, 0.0, 0.0)
 
@@ -126,8 +126,10 @@ def _read_json(path: Path):
         return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise MapFormatError("transform file not found", path=path) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: JSONDecodeError, UnicodeDecodeError, a 5000-digit int
         raise MapFormatError(f"transform file is not valid JSON: {exc}", path=path) from None
+    except RecursionError:
+        raise MapFormatError("transform file is not valid JSON: nested too deeply", path=path) from None
 
 
 def is_run_document(doc) -> bool:
@@ -156,6 +158,8 @@ def _pose(item, path: Path) -> Pose2:
         vals = [float(item[k]) for k in ("x", "y", "yaw")]
     except (TypeError, ValueError):
         raise MapFormatError(f"pose values must be numbers, got {item!r}", path=path) from None
+    except OverflowError:  # an integer beyond float's range
+        raise MapFormatError(f"pose values must be finite, got {item!r}", path=path) from None
     if not all(math.isfinite(v) for v in vals):
         raise MapFormatError(f"pose values must be finite, got {item!r}", path=path)
     return Pose2(*vals)
@@ -280,7 +284,7 @@ def region_qualities(
 
 def merge_maps(
     grids: Sequence[OccupancyGrid],
-    method: str = "weighted",
+    method: str = DEFAULT_METHOD,
     *,
     poses: Sequence[Pose2] | None = None,
     estimate_alignment: bool = False,

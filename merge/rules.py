@@ -241,6 +241,8 @@ RULES: dict[str, MergeRule] = {
     )
 }
 METHODS = ("naive", "max", "weighted", "reject", "oracle")
+#: The seed's rule: fuse where both maps know a cell, weighted by their region quality.
+DEFAULT_METHOD = "weighted"
 
 
 def get_rule(name: str) -> MergeRule:

@@ -14,16 +14,21 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import nn
 
 from mapping import ConfigError
 from mapping.figures import png_bytes, pyplot
 from quality.dataset import FragmentSet
 from quality.metrics import balanced_accuracy
-from quality.net import QualityNet, encode
+
+if TYPE_CHECKING:
+    import torch
+    from torch import nn
+
+# torch is imported by the functions that train or evaluate, so that the CLI can show
+# TrainConfig's defaults in ``gridmerge train --help`` without paying for it.
 
 DEVICES = ("auto", "cpu", "cuda")
 
@@ -62,6 +67,8 @@ class TrainResult:
 
 def resolve_device(name: str) -> torch.device:
     """``auto`` takes a GPU when there is one; ``cuda`` without one is a :class:`ConfigError`."""
+    import torch
+
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
@@ -74,6 +81,8 @@ def dihedral(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
 
     ``x`` is ``(N, 1, H, W)``. One vectorised rotation per group of samples.
     """
+    import torch
+
     out = x.clone()
     for t in range(8):
         idx = torch.nonzero(k == t).flatten()
@@ -83,20 +92,24 @@ def dihedral(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
     return out
 
 
-@torch.no_grad()
 def evaluate(
-    net: QualityNet, data: FragmentSet, *, device: torch.device | str = "cpu", batch: int = 4096
+    net: nn.Module, data: FragmentSet, *, device: torch.device | str = "cpu", batch: int = 4096
 ) -> dict:
     """Loss, accuracy and confusion matrix (rows true, columns predicted; poor, good) on ``data``."""
+    import torch
+    from torch import nn
+
+    from quality.net import encode
+
     net.eval()
     loss_sum, confusion = 0.0, np.zeros((2, 2), np.int64)
-    for i in range(0, len(data), batch):
-        x = encode(data.x[i : i + batch])[:, None].to(device)  # (n, 1, 32, 32)
-        y = torch.from_numpy(data.y[i : i + batch]).to(device)
-        logits = net(x)
-        loss_sum += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
-        pred = logits.argmax(1).cpu().numpy()
-        np.add.at(confusion, (data.y[i : i + batch], pred), 1)
+    with torch.no_grad():
+        for i in range(0, len(data), batch):
+            x = encode(data.x[i : i + batch])[:, None].to(device)  # (n, 1, 32, 32)
+            y = torch.from_numpy(data.y[i : i + batch]).to(device)
+            logits = net(x)
+            loss_sum += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
+            np.add.at(confusion, (data.y[i : i + batch], logits.argmax(1).cpu().numpy()), 1)
     n = max(len(data), 1)
     return {
         "loss": loss_sum / n,
@@ -123,6 +136,11 @@ def train(
     :class:`~quality.net.QualityNet` does; the caller initialises it.
     ``on_step(n)`` is called after every ``n`` batches (a progress bar hook).
     """
+    import torch
+    from torch import nn
+
+    from quality.net import QualityNet, encode
+
     if len(train_set) == 0 or len(val_set) == 0:
         raise ConfigError(
             f"training needs fragments in train and val, got {len(train_set)} and {len(val_set)}"

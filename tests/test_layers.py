@@ -87,6 +87,8 @@ def test_rerun_only_in_the_recording_module():
 
 def test_the_checker_sees_function_level_imports(tmp_path):
     src = tmp_path / "m.py"
-    src.write_text("def f():\n    from merge import rules\n    import torch.nn\n    import benchmarks.cli.app\n")
+    src.write_text(
+        "def f():\n    from merge import rules\n    import torch.nn\n    import benchmarks.cli.app\n"
+    )
     assert imported_roots(src) == {"merge", "torch", "benchmarks"}
     assert imported_rooms(src) == {"cli"}

@@ -15,7 +15,6 @@ import math
 from collections import defaultdict
 
 import numpy as np
-from scipy.stats import bootstrap, wilcoxon
 
 from merge import METHODS
 
@@ -28,6 +27,8 @@ def bootstrap_ci(values: np.ndarray, *, seed: int = 0, level: float = 0.95) -> t
     >>> bootstrap_ci(np.array([1.0, 1.0, 1.0]))
     (1.0, 1.0)
     """
+    from scipy.stats import bootstrap  # 0.3-0.5 s to import: only once a summary is made
+
     values = np.asarray(values, np.float64)
     if len(values) < 2:
         return float(values.mean()), float(values.mean())
@@ -46,6 +47,8 @@ def paired_p_value(a: np.ndarray, b: np.ndarray) -> float:
     """Two-sided Wilcoxon signed-rank p-value for paired samples (1.0 when they never differ)."""
     if np.allclose(a, b) or len(a) < 2:
         return 1.0
+    from scipy.stats import wilcoxon
+
     return float(wilcoxon(a, b, zero_method="zsplit").pvalue)
 
 

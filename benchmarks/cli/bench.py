@@ -7,32 +7,41 @@ from typing import Annotated
 
 import typer
 
+from benchmarks.bench.executors import EXECUTORS
+from benchmarks.bench.runner import DEFAULT_OUT, BenchConfig
+from benchmarks.bench.scenarios import PRESETS
 from benchmarks.cli.app import JsonOpt, app, emit_json, err_console, progress_bar
 
 
 @app.command()
 def bench(
     preset: Annotated[
-        str, typer.Option(help="Sweep size: quick (default, a few minutes), full, smoke.")
-    ] = "quick",
-    out: Annotated[Path, typer.Option("--out", help="Results folder (resumed if it holds a run).")] = Path(
-        "gridmerge-results"
-    ),
+        str, typer.Option(help=f"Sweep size: {', '.join(PRESETS)} (quick: a few minutes on 2 cores).")
+    ] = BenchConfig.preset,
+    out: Annotated[
+        Path, typer.Option("--out", help="Results folder (resumed if it holds a run).")
+    ] = DEFAULT_OUT,
     rrd: Annotated[
         Path | None,
         typer.Option(help="Rerun recording to write (default OUT/bench.rrd; --no-rrd for none)."),
     ] = None,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no recording.")] = False,
-    record_trials: Annotated[int, typer.Option(help="Record the first N trials (keeps files small).")] = 3,
+    record_trials: Annotated[
+        int, typer.Option(help="Record the first N trials (keeps files small).")
+    ] = BenchConfig.record_trials,
     scenario: Annotated[
         list[str] | None, typer.Option("--scenario", help="Only these scenario ids (repeatable).")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Master seed; every trial's seeds derive from it.")] = 0,
+    seed: Annotated[
+        int, typer.Option(help="Master seed; every trial's seeds derive from it.")
+    ] = BenchConfig.seed,
     estimate: Annotated[
         bool,
         typer.Option("--estimate", help="Estimate the transforms from the maps instead of the true ones."),
     ] = False,
-    executor: Annotated[str, typer.Option(help="local (process pool) or ray.")] = "local",
+    executor: Annotated[
+        str, typer.Option(help=f"{' or '.join(EXECUTORS)} (a process pool, or a Ray cluster).")
+    ] = EXECUTORS[0],
     workers: Annotated[int, typer.Option(help="Parallel trials.")] = 2,
     address: Annotated[str | None, typer.Option(help="Ray cluster address (with --executor ray).")] = None,
     fresh: Annotated[
@@ -48,7 +57,7 @@ def bench(
     every trial, so a rerun resumes), OUT/summary.md and two plots; the
     recording opens with ``rerun OUT/bench.rrd``.
     """
-    from benchmarks.bench.runner import BenchConfig, run_bench
+    from benchmarks.bench.runner import run_bench
 
     cfg = BenchConfig(
         preset=preset,

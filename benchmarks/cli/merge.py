@@ -11,6 +11,7 @@ import typer
 
 from benchmarks.cli.app import JsonOpt, MaxCellsOpt, ResolutionOpt, app, emit_json, load_user_map
 from mapping import DEFAULT_MAX_CELLS, ConfigError, MapValueError, OutputError, Pose2, check_writable_dir
+from merge import DEFAULT_ESTIMATOR, DEFAULT_METHOD, DEFAULT_MIN_CONFIDENCE, ESTIMATORS, METHODS, RuleParams
 
 
 @app.command()
@@ -20,8 +21,8 @@ def merge(
     ],
     out: Annotated[Path, typer.Option("--out", help="Merged map YAML to write (its PGM goes beside it).")],
     method: Annotated[
-        str, typer.Option("--method", help="naive | max | weighted | reject | oracle.")
-    ] = "weighted",
+        str, typer.Option("--method", help=f"{' | '.join(METHODS)} (or a versioned rule id).")
+    ] = DEFAULT_METHOD,
     transform: Annotated[
         Path | None,
         typer.Option(
@@ -33,23 +34,25 @@ def merge(
         bool, typer.Option("--estimate", help="Estimate the alignment from the maps.")
     ] = False,
     estimator: Annotated[
-        str, typer.Option("--estimator", help="sweep-v0 (default) | orb-v0 | sift-v0.")
-    ] = "sweep-v0",
+        str, typer.Option("--estimator", help=" | ".join(ESTIMATORS) + ".")
+    ] = DEFAULT_ESTIMATOR,
     min_confidence: Annotated[
         float,
         typer.Option("--min-confidence", min=0.0, max=1.0, help="Refuse (exit 3) estimates below this."),
-    ] = 0.7,
+    ] = DEFAULT_MIN_CONFIDENCE,
     truth: Annotated[
         Path | None,
         typer.Option("--truth", help="True map (YAML), in A's frame or the run.json world; for oracle."),
     ] = None,
-    sharpness: Annotated[float, typer.Option("--sharpness", help="k of the quality-weight softmax.")] = 10.0,
+    sharpness: Annotated[
+        float, typer.Option("--sharpness", help="k of the quality-weight softmax.")
+    ] = RuleParams.sharpness,
     occupied_share: Annotated[
         float, typer.Option("--occupied-share", help="Weight share that makes a cell occupied in the vote.")
-    ] = 0.15,
+    ] = RuleParams.occupied_share,
     reject_below: Annotated[
         float, typer.Option("--reject-below", help="Quality under which reject drops.")
-    ] = 0.2,
+    ] = RuleParams.reject_below,
     model: Annotated[
         Path | None, typer.Option("--model", help="Quality model checkpoint (default: shipped).")
     ] = None,
@@ -67,7 +70,7 @@ def merge(
     code 3 and nothing is written. Inputs of different resolutions are
     resampled to the finest.
     """
-    from merge import RuleParams, get_rule, merge_maps, read_transforms
+    from merge import get_rule, merge_maps, read_transforms
     from merge.pipeline import is_run_document, run_map_to_world
 
     if len(maps) < 2:

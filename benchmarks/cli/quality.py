@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from benchmarks.bench.executors import EXECUTORS
 from benchmarks.cli.app import (
     JsonOpt,
     MaxCellsOpt,
@@ -16,20 +17,32 @@ from benchmarks.cli.app import (
     load_user_map,
     progress_bar,
 )
+from benchmarks.data.fragments import FragmentsConfig
 from mapping import DEFAULT_MAX_CELLS
+from quality.train import DEVICES, TrainConfig
 
 
 @app.command()
 def fragments(
     out: Annotated[Path, typer.Option("--out", help="Folder for the shards and manifest.json.")],
-    maps: Annotated[int, typer.Option("--maps", min=3, help="Simulation runs, over all splits.")] = 40,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Dataset seed (< 1,000,000).")] = 0,
+    maps: Annotated[
+        int, typer.Option("--maps", min=3, help="Simulation runs, over all splits.")
+    ] = FragmentsConfig.maps,
+    seed: Annotated[
+        int, typer.Option("--seed", min=0, help="Dataset seed (< 1,000,000).")
+    ] = FragmentsConfig.seed,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Simulations run side by side.")] = 1,
-    executor: Annotated[str, typer.Option("--executor", help="local (process pool) or ray.")] = "local",
+    executor: Annotated[
+        str, typer.Option("--executor", help=f"{' or '.join(EXECUTORS)} (a process pool, or a Ray cluster).")
+    ] = EXECUTORS[0],
     address: Annotated[str | None, typer.Option("--address", help="Ray cluster address (with ray).")] = None,
-    per_map: Annotated[int, typer.Option("--per-map", min=1, help="Random fragments per robot map.")] = 200,
-    robots: Annotated[int, typer.Option("--robots", min=1, help="Robots per run.")] = 2,
-    duration: Annotated[float, typer.Option("--duration", help="Simulated seconds per run.")] = 60.0,
+    per_map: Annotated[
+        int, typer.Option("--per-map", min=1, help="Random fragments per robot map.")
+    ] = FragmentsConfig.per_map,
+    robots: Annotated[int, typer.Option("--robots", min=1, help="Robots per run.")] = FragmentsConfig.robots,
+    duration: Annotated[
+        float, typer.Option("--duration", help="Simulated seconds per run.")
+    ] = FragmentsConfig.duration_s,
     world: Annotated[
         list[str] | None, typer.Option("--world", help="World id to use (repeatable; default: all).")
     ] = None,
@@ -39,25 +52,25 @@ def fragments(
         typer.Option(
             "--source", help="'sim' (simulate) or 'synthetic' (defects painted on true maps; for tests)."
         ),
-    ] = "sim",
+    ] = FragmentsConfig.source,
     max_shift: Annotated[
-        int | None,
+        int,
         typer.Option(
             "--max-shift",
             min=0,
             max=32,
-            help="Label shift search, each way (cells; 0: off; default 2, see docs/quality.md).",
+            help="Label shift search, each way (cells; 0: off; see docs/quality.md).",
         ),
-    ] = None,
+    ] = FragmentsConfig.max_shift_cells,
     max_turn: Annotated[
-        float | None,
+        float,
         typer.Option(
             "--max-turn",
             min=0.0,
             max=45.0,
-            help="Label turn search, each way (degrees; 0: off; default 0).",
+            help="Label turn search, each way (degrees; 0: off).",
         ),
-    ] = None,
+    ] = FragmentsConfig.max_turn_deg,
     json_out: JsonOpt = False,
 ) -> None:
     """Simulate maps across worlds and noise levels, auto-label their fragments, write shards.
@@ -65,8 +78,7 @@ def fragments(
     Splits are by world (disjoint world seeds); seeds >= 1,000,000 are reserved
     for evaluation. Writes OUT/{train,val,test}-NNN.npz and OUT/manifest.json.
     """
-    from benchmarks.data.fragments import FragmentsConfig, generate, plan_jobs
-    from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG
+    from benchmarks.data.fragments import generate, plan_jobs
     from sim.worlds import world_ids
 
     config = FragmentsConfig(
@@ -78,8 +90,8 @@ def fragments(
         worlds=tuple(world or ()),
         balance=balance,
         source=source,
-        max_shift_cells=MAX_SHIFT_CELLS if max_shift is None else max_shift,
-        max_turn_deg=MAX_TURN_DEG if max_turn is None else max_turn,
+        max_shift_cells=max_shift,
+        max_turn_deg=max_turn,
     )
     unknown = sorted(set(config.worlds) - set(world_ids()))
     if unknown:
@@ -106,10 +118,16 @@ def fragments(
 def train(
     data: Annotated[Path, typer.Option("--data", help="A folder made by `gridmerge fragments`.")],
     out: Annotated[Path, typer.Option("--out", help="Checkpoint to write (.pt); the curves go beside it.")],
-    seed: Annotated[int, typer.Option("--seed", help="Seed of initialisation, shuffling, augmentation.")] = 0,
-    epochs: Annotated[int, typer.Option("--epochs", min=1, help="Epochs (best kept by val loss).")] = 30,
-    batch: Annotated[int, typer.Option("--batch", min=1, help="Batch size (the seed's 20).")] = 20,
-    device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of initialisation, shuffling, augmentation.")
+    ] = TrainConfig.seed,
+    epochs: Annotated[
+        int, typer.Option("--epochs", min=1, help="Epochs (best kept by val loss).")
+    ] = TrainConfig.epochs,
+    batch: Annotated[
+        int, typer.Option("--batch", min=1, help="Batch size (the seed's 20).")
+    ] = TrainConfig.batch,
+    device: Annotated[str, typer.Option("--device", help=", ".join(DEVICES) + ".")] = TrainConfig.device,
     no_augment: Annotated[bool, typer.Option("--no-augment", help="No rotations and flips.")] = False,
     json_out: JsonOpt = False,
 ) -> None:
@@ -121,7 +139,7 @@ def train(
     from mapping import OutputError, atomic_write_bytes
     from quality.dataset import load_split, manifest_sha256, read_manifest
     from quality.model import save_checkpoint
-    from quality.train import TrainConfig, curves_png, evaluate
+    from quality.train import curves_png, evaluate
     from quality.train import train as train_net
 
     if out.suffix != ".pt":

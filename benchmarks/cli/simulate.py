@@ -11,6 +11,7 @@ import typer
 from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
 from mapping import ConfigError, GridmergeError, check_writable_dir
 from sim import LaserConfig, SimConfig, make_world, run_simulation, world_ids, write_run
+from sim.explore import CONTROLLERS
 
 
 def parse_noise(text: str) -> tuple[float, ...]:
@@ -34,28 +35,36 @@ def simulate(
     world: Annotated[
         str,
         typer.Option("--world", help=f"A world id ({', '.join(world_ids())}), or a map/world YAML or image."),
-    ] = "office-v0",
-    robots: Annotated[int, typer.Option("--robots", help="How many robots.")] = 2,
+    ] = str(SimConfig.world),
+    robots: Annotated[int, typer.Option("--robots", help="How many robots.")] = SimConfig.robot_count,
     noise: Annotated[
         str,
         typer.Option(
             "--noise", help="Noise level in [0, 1]: one for all robots, or one per robot (0.1,0.9)."
         ),
     ] = "0.3",
-    seed: Annotated[int, typer.Option("--seed", help="Seed for starts, noise and control.")] = 0,
-    world_seed: Annotated[int, typer.Option("--world-seed", help="Seed of a procedural world's layout.")] = 0,
-    duration: Annotated[float, typer.Option("--duration", help="Simulated seconds (at most).")] = 60.0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed for starts, noise and control.")] = SimConfig.seed,
+    world_seed: Annotated[
+        int, typer.Option("--world-seed", help="Seed of a procedural world's layout.")
+    ] = SimConfig.world_seed,
+    duration: Annotated[
+        float, typer.Option("--duration", help="Simulated seconds (at most).")
+    ] = SimConfig.duration_s,
     resolution: Annotated[
         float, typer.Option("--resolution", help="Map resolution, metres per cell.")
-    ] = 0.05,
-    beams: Annotated[int, typer.Option("--beams", help="Laser beams per scan.")] = 360,
-    range_max: Annotated[float, typer.Option("--range-max", help="Laser range, metres.")] = 8.0,
-    rate: Annotated[float, typer.Option("--rate", help="Laser scans per second.")] = 10.0,
-    controller: Annotated[str, typer.Option("--controller", help="frontier or random.")] = "frontier",
+    ] = SimConfig.resolution_m,
+    beams: Annotated[int, typer.Option("--beams", help="Laser beams per scan.")] = LaserConfig.beams,
+    range_max: Annotated[
+        float, typer.Option("--range-max", help="Laser range, metres.")
+    ] = LaserConfig.range_max_m,
+    rate: Annotated[float, typer.Option("--rate", help="Laser scans per second.")] = LaserConfig.rate_hz,
+    controller: Annotated[
+        str, typer.Option("--controller", help=" or ".join(sorted(CONTROLLERS)) + ".")
+    ] = SimConfig.controller,
     stop_coverage: Annotated[
         float,
         typer.Option("--stop-coverage", help="Stop once this share of the free space is mapped (1 = never)."),
-    ] = 0.97,
+    ] = SimConfig.stop_coverage,
     image_resolution: Annotated[
         float | None,
         typer.Option("--image-resolution", help="Metres per pixel of a world image without YAML."),

@@ -34,7 +34,9 @@ def test_simulated_pairs_are_aligned_or_refused():
     accurate = 0
     for world, seed in CASES:
         r = run_simulation(
-            SimConfig(world=world, world_seed=seed, robot_count=2, noise_levels=0.0, seed=seed, duration_s=120.0)
+            SimConfig(
+                world=world, world_seed=seed, robot_count=2, noise_levels=0.0, seed=seed, duration_s=120.0
+            )
         )
         a, b = r.robots
         true = a.map_to_world.inverse().compose(b.map_to_world)  # B's frame in A's frame

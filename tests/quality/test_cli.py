@@ -1,6 +1,7 @@
 """The quality commands end to end: fragments -> train -> score, and their bad-input errors."""
 
 import json
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -83,7 +84,9 @@ def test_fragments_help_states_the_label_search_defaults(gm):
     from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG
 
     text = " ".join(gm("fragments", "--help").stdout.replace("│", " ").split())
-    assert f"default {MAX_SHIFT_CELLS}," in text and f"default {MAX_TURN_DEG:g})" in text
+    # Each default is shown next to its option (they come from FragmentsConfig, which takes the labels').
+    assert re.search(rf"--max-shift [^-]*Label shift search[^-]*\[default: {MAX_SHIFT_CELLS}\]", text), text
+    assert re.search(rf"--max-turn [^-]*Label turn search[^-]*\[default: {MAX_TURN_DEG}\]", text), text
 
 
 def test_fragments_refuses_an_out_of_range_label_search(gm, tmp_path):

@@ -13,7 +13,9 @@ from sim.explore import PLAN_CELL_M, _planning_window
 @pytest.fixture(scope="module")
 def explored():
     """A robot's own map after a short exploration, and its last estimated pose."""
-    res = run_simulation(SimConfig(world="office-v0", robot_count=1, duration_s=15.0, noise_levels=0.3, seed=4))
+    res = run_simulation(
+        SimConfig(world="office-v0", robot_count=1, duration_s=15.0, noise_levels=0.3, seed=4)
+    )
     r = res.robots[0]
     return r.map, Pose2(*r.trajectory.est[-1])
 
