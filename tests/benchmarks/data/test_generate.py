@@ -97,6 +97,16 @@ def test_generation_is_deterministic_whatever_the_executor(tmp_path, synthetic, 
         assert all(np.array_equal(a[k], b[k]) for k in a.files)
 
 
+def test_another_seed_gives_another_dataset(tmp_path, synthetic):
+    # The determinism test above compares equal inputs; this one shows the seed reaches the bytes.
+    out0, first = synthetic
+    other = generate(
+        FragmentsConfig(maps=4, per_map=30, source="synthetic", worlds=("maze-v0",), seed=1), tmp_path
+    )
+    assert other["splits"]["train"]["world_seeds"] != first["splits"]["train"]["world_seeds"]
+    assert (tmp_path / "train-000.npz").read_bytes() != (out0 / "train-000.npz").read_bytes()
+
+
 def test_balance(tmp_path):
     cfg = FragmentsConfig(maps=3, per_map=40, source="synthetic", worlds=("office-v0",), balance=True)
     manifest = generate(cfg, tmp_path)
