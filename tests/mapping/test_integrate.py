@@ -187,3 +187,11 @@ def test_integrate_into_checks_the_array_and_works_in_place():
     g = OccupancyGrid(lo.copy(), 1.0)
     assert integrate_scan(g, *args, **kw).logodds[1].tolist() == pytest.approx([-0.8, -0.8, -0.8, 1.7, 0, 0])
     assert g.logodds[1, 0] == pytest.approx(-0.4)  # integrate_scan leaves its input alone
+
+
+def test_reference_cells_are_int64_even_when_none():
+    spec = GridSpec((4, 4), 1.0)
+    free, occ = trace_cells_reference(spec, (0.5, 0.5), np.array([[0.6, 0.6]]), np.array([True]))
+    assert free.dtype == occ.dtype == np.int64 and free.size == 0 and occ.tolist() == [0]
+    free, occ = trace_cells_reference(spec, (0.5, 0.5), np.array([[2.5, 0.5]]), np.array([False]))
+    assert free.tolist() == [0, 1, 2] and occ.size == 0 and occ.dtype == np.int64

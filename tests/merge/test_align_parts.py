@@ -237,11 +237,13 @@ def test_feature_estimators_keep_the_frames_of_the_origins():
 
 def test_featureless_maps_give_zero_confidence_at_identity():
     d = np.zeros((60, 60), int)
-    d[30, 5:55] = 100  # one straight wall: no corners to describe
+    d[30, 5:55] = 100  # one straight wall: no corner for a keypoint (measured: 0 keypoints)
     g = OccupancyGrid.from_trinary(d, 0.05)
     al = estimate_features(g, g)
-    if al.details["matches"] < 3:
-        assert al.pose == Pose2(0.0, 0.0, 0.0) and al.confidence == 0.0
+    assert al.details["keypoints"] == [0, 0] and al.details["matches"] == 0
+    # No pose found: identity, flagged with confidence 0 although the maps agree there.
+    assert al.pose == Pose2(0.0, 0.0, 0.0) and al.estimator == "orb-v0"
+    assert al.confidence == 0.0 and al.details["confidence"] == 0.0 and al.details["inlier_ratio"] == 1.0
 
 
 def test_sweep_recovers_a_turned_and_shifted_copy():
@@ -291,3 +293,9 @@ def test_canvas_is_the_common_grid_or_the_union_at_the_finest_resolution():
     fine = OccupancyGrid.unknown(GridSpec((20, 40), 0.05))
     c2 = canvas_for([g, fine], [ident, ident])
     assert c2.resolution_m == 0.05
+    # A common grid is kept as it is, even a turned one that a union would make axis-aligned.
+    turned = GridSpec((10, 20), 0.1, Pose2(0.33, -0.21, 0.3))
+    t = OccupancyGrid.unknown(turned)
+    assert canvas_for([t, t], [ident, ident]) == turned
+    assert canvas_for([t], [ident]) == turned  # a single map is its own canvas
+    assert canvas_for([t, t], [ident, Pose2(0.0, 0.0, 0.1)]).origin.yaw == 0.0

@@ -124,10 +124,13 @@ def test_quality_of_the_wrong_shape_is_refused():
 def test_reject_keeps_the_best_map_and_drops_only_below_the_bar():
     t = DEFAULT_PARAMS.reject_below
     lo, known = cells([-2.0, -2.0, -2.0, -2.0], [-4.0, -4.0, -4.0, -4.0])
-    q = quality([t + 0.3, t, t - 0.05, 0.05], [t - 0.01, t - 0.05, t + 0.3, 0.1])
+    q = quality([t + 0.3, t, t - 0.05, 0.05], [t - 0.01, t + 0.3, t + 0.3, 0.1])
     f = fuse_reject(lo, known, q)
     assert f.weights[1, 0, 0] == 0.0 and f.logodds[0, 0] == -2.0  # B under the bar, A better
-    assert f.weights[1, 0, 1] == 0.0 and f.weights[0, 0, 1] == 1.0  # A exactly at the bar is kept
+    w = logistic(-10 * 0.3)
+    assert f.weights[0, 0, 1] == pytest.approx(
+        w, rel=1e-5
+    )  # A exactly at the bar is kept, though B is better
     assert f.weights[0, 0, 2] == 0.0 and f.logodds[0, 2] == -4.0  # now A is the poor one
     # Both under the bar: the better (B) is kept, the poorer dropped.
     assert f.weights[0, 0, 3] == 0.0 and f.logodds[0, 3] == -4.0
@@ -154,6 +157,7 @@ def test_reject_of_three_maps_compares_with_the_best_other():
 def test_naive_sums_and_saturates_with_equal_weights():
     lo, known = cells([4.0, -3.0, 2.0, 0.0], [3.0, -4.0, 0.0, 0.0])
     f = fuse_naive(lo, known)
+    assert f.logodds.dtype == f.weights.dtype == np.float32
     assert f.logodds[0].tolist() == [LOGODDS_LIMIT, -LOGODDS_LIMIT, 2.0, 0.0]
     np.testing.assert_allclose(f.weights[:, 0], [[0.5, 0.5, 1.0, 0.0], [0.5, 0.5, 0.0, 0.0]])
 
@@ -161,6 +165,7 @@ def test_naive_sums_and_saturates_with_equal_weights():
 def test_max_credits_the_map_it_took():
     lo, known = cells([4.0, -3.0, 0.0], [3.0, -2.0, 0.0])
     f = fuse_max(lo, known)
+    assert f.logodds.dtype == f.weights.dtype == np.float32
     assert f.logodds[0].tolist() == [4.0, -2.0, 0.0]
     np.testing.assert_array_equal(f.weights[:, 0], [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 

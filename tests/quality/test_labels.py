@@ -287,3 +287,16 @@ def test_true_region_quality_at_another_model_resolution():
     assert not np.array_equal(np.isnan(fine), np.isnan(coarse)) or not np.allclose(
         np.nan_to_num(fine), np.nan_to_num(coarse)
     )
+
+
+def test_true_region_quality_uses_the_configured_fragment_size():
+    """An 18 x 18 known patch: no 32-cell fragment is 40 % known, 24-cell fragments (view 20) are."""
+    data = np.full((64, 64), -1)
+    data[10:28, 10:28] = rooms((18, 18), pitch=6).trinary()
+    g = OccupancyGrid.from_trinary(data, 0.05)
+    assert np.isnan(true_region_quality(g, g)).all()
+    small = LabelConfig(size=24, view_cells=20, view_offset=2)
+    region = true_region_quality(g, g, config=small)
+    assert np.nanmin(region) == 1.0
+    rows, cols = np.nonzero(np.isfinite(region))
+    assert rows.min() >= 0 and rows.max() < 8 + 24 and cols.max() < 8 + 24  # from the 8-cell lattice

@@ -97,6 +97,7 @@ def test_heatmap_colours():
     region[0, :3] = [1.0, 0.0, 1.0]
     region[1, 0] = 0.5
     region[1, 1] = 7.0  # clipped to 1
+    region[1, 2] = -3.0  # clipped to 0
     rgb = heatmap_rgb(g, region)
     top, bottom = rgb[0], rgb[1]  # top row first: the grid's row 1 comes first
     assert bottom[0].tolist() == [40, 200, 60]  # free, quality 1
@@ -105,7 +106,7 @@ def test_heatmap_colours():
     assert bottom[3].tolist() == [255, 255, 255] and bottom[4].tolist() == [0, 0, 0]  # not covered
     assert bottom[5].tolist() == [150, 150, 150]  # unknown
     assert top[0].tolist() == np.rint((GOOD_RGB + POOR_RGB) / 2).astype(int).tolist()
-    assert top[1].tolist() == [40, 200, 60]
+    assert top[1].tolist() == [40, 200, 60] and top[2].tolist() == [220, 40, 40]
     with pytest.raises(ValueError, match="does not match"):
         heatmap_rgb(g, np.zeros((2, 5), np.float32))
 
@@ -113,8 +114,10 @@ def test_heatmap_colours():
 def test_write_heatmap_is_the_picture_as_png(tmp_path, clean_and_noisy, model):
     g = clean_and_noisy[0]
     r = score(g, model=model)
-    with pytest.raises(OutputError, match="must end in .png"):
+    with pytest.raises(OutputError) as exc:
         write_heatmap(tmp_path / "h.jpg", g, r)
+    assert exc.value.path == tmp_path / "h.jpg" and exc.value.message == "heatmap output must end in .png"
+    assert not (tmp_path / "h.jpg").exists()
     p = write_heatmap(tmp_path / "h.PNG", g, r)
     back = cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(back, heatmap_rgb(g, r.region))
