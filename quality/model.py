@@ -73,28 +73,45 @@ def save_checkpoint(path: str | Path, net: QualityNet, **meta) -> Path:
 
 def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityModel:
     """Build a :class:`QualityModel` from a loaded checkpoint dict, checking what it claims."""
+    import torch
+
     from quality.net import ARCHITECTURE, QualityNet
 
     where = {"path": path}
+
+    def quote(value) -> str:  # on one line: a tensor's repr has many
+        return " ".join(repr(value).split())
+
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ModelError("not a gridmerge QualityNet checkpoint (no 'format' marker)", **where)
-    if ckpt.get("version") != CHECKPOINT_VERSION:
+    if type(ckpt.get("version")) is not int or ckpt["version"] != CHECKPOINT_VERSION:
+        version = quote(ckpt.get("version"))
         raise ModelError(
-            f"checkpoint version {ckpt.get('version')!r} is not supported (expected {CHECKPOINT_VERSION})",
-            **where,
+            f"checkpoint version {version} is not supported (expected {CHECKPOINT_VERSION})", **where
         )
     arch = ckpt.get("architecture")
     if not isinstance(arch, dict):
         raise ModelError(f"checkpoint has no architecture description, got {type(arch).__name__}", **where)
-    if arch != ARCHITECTURE:
-        diff = sorted(k for k in set(ARCHITECTURE) | set(arch) if arch.get(k) != ARCHITECTURE.get(k))
+    # Compared by repr: the values may be tensors, whose == is no bool.
+    diff = sorted(quote(k) for k in {*ARCHITECTURE, *arch} if repr(arch.get(k)) != repr(ARCHITECTURE.get(k)))
+    if diff:
         raise ModelError(f"checkpoint is of another architecture (differs in {', '.join(diff)})", **where)
     resolution_m = ckpt.get("resolution_m")
-    if not isinstance(resolution_m, float) or not resolution_m > 0:
-        raise ModelError(f"checkpoint has no valid resolution_m, got {resolution_m!r}", **where)
+    lo, hi = MODEL_RESOLUTION_M / 2, MODEL_RESOLUTION_M * 2  # scoring resamples maps to it: keep it near
+    if not isinstance(resolution_m, float) or not lo <= resolution_m <= hi:
+        raise ModelError(
+            f"checkpoint resolution_m must lie in [{lo:g}, {hi:g}], got {quote(resolution_m)}", **where
+        )
+    weights = ckpt.get("state_dict")
+    for k, v in weights.items() if isinstance(weights, dict) else ():
+        if not (isinstance(v, torch.Tensor) and v.is_floating_point()):
+            got = v.dtype if isinstance(v, torch.Tensor) else type(v).__name__
+            raise ModelError(f"checkpoint weight {quote(k)} must be a float tensor, got {got}", **where)
+        if not v.isfinite().all():
+            raise ModelError(f"checkpoint weight {quote(k)} holds non-finite values", **where)
     net = QualityNet()
     try:
-        net.load_state_dict(ckpt.get("state_dict"), strict=True)
+        net.load_state_dict(weights, strict=True)
     except (RuntimeError, TypeError, AttributeError) as exc:
         first = str(exc).strip().splitlines()[0]
         raise ModelError(f"checkpoint weights do not fit QualityNet: {first}", **where) from None

@@ -479,19 +479,26 @@ def world_from_yaml(path: str | Path) -> World:
     """
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise WorldError(f"cannot read world file: {exc.strerror or exc}", path=path) from None
+    except UnicodeDecodeError as exc:
+        raise WorldError(f"cannot read world file: {exc}", path=path) from None
     except yaml.YAMLError as exc:
-        raise MapFormatError(f"not valid YAML: {exc}", path=path) from None
+        first = str(exc).splitlines()[0] if str(exc) else "parse error"
+        raise MapFormatError(f"not valid YAML: {first}", path=path) from None
+    except RecursionError:
+        raise MapFormatError("not valid YAML: nested too deeply", path=path) from None
     if not isinstance(doc, dict):
         raise WorldError("a world YAML must be a mapping with segments, boxes or polygons", path=path)
     if "image" in doc:  # a ROS map YAML, not a world description
         return world_from_map(path)
     _check_keys(doc, _YAML_KEYS, "the world", path)
     thick = doc.get("wall_thickness_m", 2 * WALL_RADIUS_M)
-    if isinstance(thick, bool) or not isinstance(thick, int | float) or not 0 < thick < math.inf:
-        raise WorldError(f"wall_thickness_m must be a number > 0, got {thick!r}", path=path)
+    if isinstance(thick, bool) or not isinstance(thick, int | float) or not 0 < thick <= MAX_EXTENT_M:
+        raise WorldError(
+            f"wall_thickness_m must be a number > 0 and <= {MAX_EXTENT_M:g}, got {thick!r}", path=path
+        )
     b = _Builder(thick / 2)
     try:
         for s in doc.get("segments") or []:
@@ -504,15 +511,17 @@ def world_from_yaml(path: str | Path) -> World:
             (cx, cy), (w, h) = box["center"], box["size"]
             if not (float(w) > 0 and float(h) > 0):
                 raise WorldError(f"boxes[{i}]: size must be positive, got {box['size']!r}", path=path)
-            b.box(float(cx), float(cy), float(w), float(h), float(box.get("yaw", 0.0)))
+            with np.errstate(over="ignore", invalid="ignore"):  # World refuses the infs (its extent check)
+                b.box(float(cx), float(cy), float(w), float(h), float(box.get("yaw", 0.0)))
         for poly in doc.get("polygons") or []:
             b.polygon([[float(x), float(y)] for x, y in poly])
-    except (TypeError, ValueError, KeyError) as exc:
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:
         raise WorldError(f"malformed geometry: {exc!r}", path=path) from None
     if not b.segments and not b.polygons:
         raise WorldError("the world has no walls", path=path)
     try:
-        return b.build(str(doc.get("name", path.stem)), None, source="yaml")
+        with np.errstate(over="ignore", invalid="ignore"):
+            return b.build(str(doc.get("name", path.stem)), None, source="yaml")
     except WorldError as exc:
         raise WorldError(exc.message, path=path) from None
 
