@@ -34,7 +34,7 @@ from mapping.errors import ConfigError, MapValueError
 from mapping.grid import GridSpec, OccupancyGrid, Pose2
 from mapping.integrate import integrate_scan_into
 from mapping.pose_graph import Edge, optimise
-from mapping.scan_match import LikelihoodField, correlative_search, refine
+from mapping.scan_match import LikelihoodField, Match, correlative_search, refine
 
 _IDENTITY = Pose2(0.0, 0.0, 0.0)
 
@@ -172,12 +172,13 @@ class Slam:
         self.loop_closures: list[LoopClosure] = []
         self.fallbacks = 0
         self._scans: list[_ScanRecord] = []
-        self._odom_to_map: Pose2 | None = None  # the first odometry pose, the map frame's origin
+        self._odom_to_map: Pose2 | None = None  # the first odometry pose: the map frame's origin
         self._last_kf_odom: Pose2 | None = None
-        self._logodds: np.ndarray | None = None
         self._spec: GridSpec | None = None
+        self._maps: dict[str, np.ndarray] = {}  # "all" keyframes; "old" submaps, for loop closure
+        self._old_upto = 0  # keyframes [0, _old_upto) are in the old map
 
-    # -- the map -----------------------------------------------------------------------
+    # -- the maps ----------------------------------------------------------------------
     @property
     def spec(self) -> GridSpec:
         return self._spec if self._spec is not None else GridSpec((1, 1), self.config.resolution_m)
@@ -185,86 +186,100 @@ class Slam:
     @property
     def logodds(self) -> np.ndarray:
         """The map's log-odds (a live array: it grows and is re-rendered, so do not keep it)."""
-        return self._logodds if self._logodds is not None else np.zeros((1, 1), np.float32)
+        return self._maps["all"] if self._maps else np.zeros((1, 1), np.float32)
 
     def grid(self) -> OccupancyGrid:
         return OccupancyGrid(self.logodds.copy(), self.spec.resolution_m, self.spec.origin)
 
-    def _reach(self) -> float:
-        return (
-            self.config.range_max_m
-            if self.config.free_limit_m is None
-            else max(self.config.free_limit_m, self.config.range_max_m)
-        )
-
     def _ensure_covers(self, pose: Pose2) -> None:
-        """Grow the map (by whole blocks) until a scan from ``pose`` fits in it."""
-        res = self.config.resolution_m
-        reach = self._reach() + 1.0
-        block = max(reach, 10.0)
+        """Grow the maps (by whole blocks) until a scan from ``pose`` fits in them."""
+        c = self.config
+        res = c.resolution_m
+        reach = max(c.range_max_m, c.free_limit_m or 0.0) + 1.0
+        block = round(max(reach, 10.0) / res)  # cells added at a time
         lo = np.array([pose.x - reach, pose.y - reach])
         hi = np.array([pose.x + reach, pose.y + reach])
         if self._spec is None:
-            origin = np.floor((lo - block / 2) / res) * res
-            side = round((2 * reach + block) / res)
+            origin = np.floor(lo / res) * res - block * res / 2
+            side = round(2 * reach / res) + block
             self._spec = GridSpec((side, side), res, Pose2(float(origin[0]), float(origin[1]), 0.0))
-            self._logodds = np.zeros(self._spec.shape, np.float32)
+            self._maps = {k: np.zeros(self._spec.shape, np.float32) for k in ("all", "old")}
             return
         ox, oy, _ = self._spec.origin
         h, w = self._spec.shape
-        grow = lambda need: int(math.ceil(need / block)) * round(block / res) if need > 0 else 0  # noqa: E731
+
+        def grow(need_m: float) -> int:
+            return int(math.ceil(need_m / (block * res))) * block if need_m > 0 else 0
+
         left, bottom = grow(ox - lo[0]), grow(oy - lo[1])
         right, top = grow(hi[0] - (ox + w * res)), grow(hi[1] - (oy + h * res))
         if left or bottom or right or top:
-            self._logodds = np.pad(self._logodds, ((bottom, top), (left, right)))
-            self._spec = GridSpec(self._logodds.shape, res, Pose2(ox - left * res, oy - bottom * res, 0.0))
+            self._maps = {k: np.pad(v, ((bottom, top), (left, right))) for k, v in self._maps.items()}
+            shape = self._maps["all"].shape
+            self._spec = GridSpec(shape, res, Pose2(ox - left * res, oy - bottom * res, 0.0))
 
-    def _insert(self, ranges: np.ndarray, angles: np.ndarray, pose: Pose2) -> None:
-        self._ensure_covers(pose)
+    def _insert(self, kf: _Keyframe, which: str = "all") -> None:
+        """Integrate a keyframe's scan at its pose into one of the maps."""
+        self._ensure_covers(kf.pose)
         c = self.config
-        keep = ~np.isnan(ranges) & (ranges != -np.inf)
+        keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
         integrate_scan_into(
-            self._logodds,
+            self._maps[which],
             self._spec,
-            np.where(np.isinf(ranges[keep]), c.range_max_m, ranges[keep]),
-            angles[keep],
-            pose,
+            np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
+            kf.angles[keep],
+            kf.pose,
             range_min_m=c.range_min_m,
             range_max_m=c.range_max_m,
             free_limit_m=c.free_limit_m,
         )
 
     def _render(self) -> None:
-        """The map again from every keyframe at its current pose (after the graph moved them)."""
-        self._logodds[:] = 0.0
-        for kf in self.keyframes:
-            self._insert(kf.ranges, kf.angles, kf.pose)
+        """Both maps again from their keyframes at their current poses (after the graph moved them)."""
+        for m in self._maps.values():
+            m[:] = 0.0
+        for n, kf in enumerate(self.keyframes):
+            self._insert(kf)
+            if n < self._old_upto:
+                self._insert(kf, "old")
 
-    def _points(self, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    def _points(self, kf: _Keyframe) -> np.ndarray:
         """The scan's hits as ``(N, 2)`` points in the robot frame, thinned evenly to ``max_points``."""
         c = self.config
-        hit = np.isfinite(ranges) & (ranges >= c.range_min_m) & (ranges < c.range_max_m)
-        r, a = ranges[hit], angles[hit]
+        hit = np.isfinite(kf.ranges) & (kf.ranges >= c.range_min_m) & (kf.ranges < c.range_max_m)
+        r, a = kf.ranges[hit], kf.angles[hit]
         if len(r) > c.max_points:
             idx = np.linspace(0, len(r) - 1, c.max_points).round().astype(np.int64)
             r, a = r[idx], a[idx]
         return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
 
-    def _field_around(
-        self, logodds: np.ndarray, spec: GridSpec, pose: Pose2, half_m: float
-    ) -> LikelihoodField:
-        """The likelihood field of the map's walls in a square window about ``pose``."""
-        res = spec.resolution_m
-        rc = spec.world_to_cell(np.array([pose.x, pose.y]))
-        k = int(math.ceil(half_m / res))
-        r0, c0 = max(int(rc[0]) - k, 0), max(int(rc[1]) - k, 0)
-        r1, c1 = min(int(rc[0]) + k + 1, spec.shape[0]), min(int(rc[1]) + k + 1, spec.shape[1])
-        r0, c0 = min(r0, r1 - 1), min(c0, c1 - 1)
-        window = logodds[r0:r1, c0:c1]
-        occupied = window > _OCCUPIED_LOGODDS
+    def _match(
+        self, which: str, points: np.ndarray, prior: Pose2, xy_m: float, turn_rad: float, step_rad: float
+    ) -> Match:
+        """Correlative search then refinement of ``points`` about ``prior`` on one map's likelihood field.
+
+        The field is made only over the points' box at ``prior`` widened by what the windows can
+        move them, since the search looks nowhere else.
+        """
+        c = self.config
+        spec, res = self._spec, self.config.resolution_m
+        cy, sy = math.cos(prior.yaw), math.sin(prior.yaw)
+        xy = prior[:2] + points @ np.array([[cy, sy], [-sy, cy]])
+        margin = (
+            xy_m + turn_rad * float(np.hypot(points[:, 0], points[:, 1]).max()) + 3 * c.field_sigma_m + res
+        )
+        lo, hi = spec.world_to_cell(xy.min(axis=0) - margin), spec.world_to_cell(xy.max(axis=0) + margin)
+        h, w = spec.shape
+        r0, c0 = min(max(int(lo[0]), 0), h - 1), min(max(int(lo[1]), 0), w - 1)
+        r1, c1 = max(min(int(hi[0]) + 1, h), r0 + 1), max(min(int(hi[1]) + 1, w), c0 + 1)
         ox, oy, _ = spec.origin
-        sub = GridSpec(window.shape, res, Pose2(ox + c0 * res, oy + r0 * res, 0.0))
-        return LikelihoodField.from_occupied(occupied, sub, self.config.field_sigma_m)
+        window = GridSpec((r1 - r0, c1 - c0), res, Pose2(ox + c0 * res, oy + r0 * res, 0.0))
+        occupied = self._maps[which][r0:r1, c0:c1] > _OCCUPIED_LOGODDS
+        fld = LikelihoodField.from_occupied(occupied, window, c.field_sigma_m)
+        best = correlative_search(
+            fld, points, prior, xy_window_m=xy_m, turn_window_rad=turn_rad, turn_step_rad=step_rad
+        )
+        return refine(fld, points, best.pose, iterations=c.refine_iterations)
 
     # -- the front end -----------------------------------------------------------------
     def add_scan(self, t_s: float, ranges: np.ndarray, angles: np.ndarray, odom: Pose2) -> Pose2:
@@ -273,10 +288,9 @@ class Slam:
         odom = Pose2(*map(float, odom))
         c = self.config
         if self._odom_to_map is None:  # the first scan fixes the map frame
-            self._odom_to_map = odom
-            self._last_kf_odom = odom
+            self._odom_to_map = self._last_kf_odom = odom
             self.keyframes.append(_Keyframe(t_s, _IDENTITY, ranges, angles, True))
-            self._insert(ranges, angles, _IDENTITY)
+            self._insert(self.keyframes[0])
             self._scans.append(_ScanRecord(t_s, 0, _IDENTITY))
             return _IDENTITY
         last = self.keyframes[-1]
@@ -286,137 +300,90 @@ class Slam:
         if not (moved or t_s - last.t_s >= c.keyframe_interval_s):
             self._scans.append(_ScanRecord(t_s, len(self.keyframes) - 1, delta))
             return predicted
-        pose, matched = self._match(ranges, angles, predicted)
-        self._add_keyframe(t_s, ranges, angles, pose, matched)
+        kf = _Keyframe(t_s, predicted, ranges, angles, False)
+        points = self._points(kf)
+        if len(points) >= 3:
+            m = self._match("all", points, predicted, c.search_xy_m, c.search_turn_rad, c.turn_step_rad)
+            if m.score >= c.min_match_score:
+                kf.pose, kf.matched = m.pose, True
+        self.fallbacks += not kf.matched
+        self._add_keyframe(kf, points)
         self._last_kf_odom = odom
         self._scans.append(_ScanRecord(t_s, len(self.keyframes) - 1, _IDENTITY))
-        return self.keyframes[-1].pose
-
-    def _match(self, ranges: np.ndarray, angles: np.ndarray, predicted: Pose2) -> tuple[Pose2, bool]:
-        c = self.config
-        points = self._points(ranges, angles)
-        if len(points) < 3:
-            self.fallbacks += 1
-            return predicted, False
-        reach = float(np.hypot(points[:, 0], points[:, 1]).max())
-        fld = self._field_around(
-            self._logodds, self._spec, predicted, reach + c.search_xy_m + 3 * c.field_sigma_m
-        )
-        best = correlative_search(
-            fld,
-            points,
-            predicted,
-            xy_window_m=c.search_xy_m,
-            turn_window_rad=c.search_turn_rad,
-            turn_step_rad=c.turn_step_rad,
-        )
-        best = refine(fld, points, best.pose, iterations=c.refine_iterations)
-        if best.score < c.min_match_score:
-            self.fallbacks += 1
-            return predicted, False
-        return best.pose, True
+        return kf.pose
 
     # -- the back end ------------------------------------------------------------------
-    def _add_keyframe(
-        self, t_s: float, ranges: np.ndarray, angles: np.ndarray, pose: Pose2, matched: bool
-    ) -> None:
+    def _add_keyframe(self, kf: _Keyframe, points: np.ndarray) -> None:
         c = self.config
         prev = len(self.keyframes) - 1
-        rel = self.keyframes[prev].pose.inverse().compose(pose)
-        sxy, syaw = (
-            (c.sigma_match_xy_m, c.sigma_match_yaw_rad)
-            if matched
-            else (c.sigma_odometry_xy_m, c.sigma_odometry_yaw_rad)
+        if kf.matched:
+            sxy, syaw = c.sigma_match_xy_m, c.sigma_match_yaw_rad
+        else:
+            sxy, syaw = c.sigma_odometry_xy_m, c.sigma_odometry_yaw_rad
+        self.edges.append(
+            Edge(prev, prev + 1, self.keyframes[prev].pose.inverse().compose(kf.pose), sxy, syaw)
         )
-        self.edges.append(Edge(prev, prev + 1, rel, sxy, syaw))
-        self.keyframes.append(_Keyframe(t_s, pose, ranges, angles, matched))
-        self._insert(ranges, angles, pose)
-        k = len(self.keyframes) - 1
-        if c.loop_closure and k % c.loop_every == 0 and k >= c.loop_min_gap_keyframes:
-            closure = self._search_loop(k)
-            if closure is not None:
-                self.loop_closures.append(closure)
-                self.edges.append(
-                    Edge(
-                        closure.i,
-                        closure.j,
-                        closure.measured,
-                        c.sigma_loop_xy_m,
-                        c.sigma_loop_yaw_rad,
-                        robust=True,
-                    )
-                )
-                self._optimise()
+        self.keyframes.append(kf)
+        self._insert(kf)
+        k = prev + 1
+        if not (c.loop_closure and k % c.loop_every == 0 and len(points) >= 3):
+            return
+        closure = self._search_loop(k, points)
+        if closure is None:
+            return
+        self.loop_closures.append(closure)
+        self.edges.append(
+            Edge(closure.i, closure.j, closure.measured, c.sigma_loop_xy_m, c.sigma_loop_yaw_rad, robust=True)
+        )
+        # A closure that the poses already agree with moves nothing: optimise only for the others.
+        implied = self.keyframes[closure.i].pose.inverse().compose(kf.pose)
+        d = implied.inverse().compose(closure.measured)
+        if math.hypot(d.x, d.y) > c.resolution_m or abs(d.yaw) > c.loop_turn_step_rad / 2:
+            self._optimise()
 
-    def _search_loop(self, k: int) -> LoopClosure | None:
-        """Match keyframe ``k`` against the older submaps near it; a closure when the match is good enough."""
+    def _search_loop(self, k: int, points: np.ndarray) -> LoopClosure | None:
+        """Match keyframe ``k`` against the old submaps near it; a closure when the match is good enough.
+
+        Old submaps are the whole submaps that ended at least
+        ``loop_min_gap_keyframes`` before ``k``; they are rendered into a map
+        of their own as they become old, so a search costs one field and one
+        correlative search, however long the run.
+        """
         c = self.config
-        current = self.keyframes[k]
         newest_old = k - c.loop_min_gap_keyframes
-        newest_old -= newest_old % c.submap_keyframes  # whole submaps only, none still being built
-        if newest_old <= 0:
+        newest_old -= newest_old % c.submap_keyframes
+        for n in range(self._old_upto, newest_old):
+            self._insert(self.keyframes[n], "old")
+        self._old_upto = max(newest_old, self._old_upto)
+        if self._old_upto == 0:
             return None
-        old = np.array([tuple(kf.pose) for kf in self.keyframes[:newest_old]])
-        near = np.flatnonzero(
-            np.hypot(old[:, 0] - current.pose.x, old[:, 1] - current.pose.y) <= c.loop_radius_m
-        )
-        if not len(near):
+        current = self.keyframes[k]
+        old = np.array([kf.pose[:2] for kf in self.keyframes[: self._old_upto]])
+        if np.hypot(*(old - current.pose[:2]).T).min() > c.loop_radius_m:
             return None
-        submaps = np.unique(near // c.submap_keyframes)
-        members = np.concatenate(
-            [
-                np.arange(s * c.submap_keyframes, min((s + 1) * c.submap_keyframes, newest_old))
-                for s in submaps
-            ]
+        m = self._match(
+            "old", points, current.pose, c.loop_search_xy_m, c.loop_search_turn_rad, c.loop_turn_step_rad
         )
-        points = self._points(current.ranges, current.angles)
-        if len(points) < 3:
+        if m.score < c.loop_min_score:
             return None
-        half = float(np.hypot(points[:, 0], points[:, 1]).max()) + c.loop_search_xy_m + 3 * c.field_sigma_m
-        res = c.resolution_m
-        side = int(math.ceil(2 * (half + self._reach()) / res))
-        spec = GridSpec(
-            (side, side), res, Pose2(current.pose.x - side * res / 2, current.pose.y - side * res / 2, 0.0)
-        )
-        local = np.zeros(spec.shape, np.float32)
-        for m in members:
-            kf = self.keyframes[int(m)]
-            keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
-            integrate_scan_into(
-                local,
-                spec,
-                np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
-                kf.angles[keep],
-                kf.pose,
-                range_min_m=c.range_min_m,
-                range_max_m=c.range_max_m,
-                free_limit_m=c.free_limit_m,
-            )
-        fld = self._field_around(local, spec, current.pose, half)
-        best = correlative_search(
-            fld,
-            points,
-            current.pose,
-            xy_window_m=c.loop_search_xy_m,
-            turn_window_rad=c.loop_search_turn_rad,
-            turn_step_rad=c.loop_turn_step_rad,
-        )
-        best = refine(fld, points, best.pose, iterations=c.refine_iterations)
-        if best.score < c.loop_min_score:
-            return None
-        i = int(near[np.argmin(np.hypot(old[near, 0] - best.pose.x, old[near, 1] - best.pose.y))])
-        return LoopClosure(i, k, self.keyframes[i].pose.inverse().compose(best.pose), best.score)
+        i = int(np.argmin(np.hypot(*(old - m.pose[:2]).T)))
+        return LoopClosure(i, k, self.keyframes[i].pose.inverse().compose(m.pose), m.score)
 
     def _optimise(self) -> None:
-        poses = optimise(np.array([tuple(kf.pose) for kf in self.keyframes]), self.edges)
-        for kf, p in zip(self.keyframes, poses, strict=True):
+        """Optimise the graph; re-render the maps when some keyframe's scan moved by half a cell or more."""
+        before = np.array([tuple(kf.pose) for kf in self.keyframes])
+        after = optimise(before, self.edges)
+        for kf, p in zip(self.keyframes, after, strict=True):
             kf.pose = Pose2(*map(float, p))
-        self._render()
+        turn = np.abs(np.remainder(after[:, 2] - before[:, 2] + np.pi, 2 * np.pi) - np.pi)
+        moved = np.hypot(*(after[:, :2] - before[:, :2]).T) + self.config.range_max_m * turn
+        if moved.max() >= self.config.resolution_m / 2:
+            self._render()
 
     # -- results -----------------------------------------------------------------------
     def finish(self) -> None:
         """A last optimisation of the whole graph (when it has loop closures)."""
-        if self.config.loop_closure and self.loop_closures:
+        if self.loop_closures:
             self._optimise()
 
     def scan_poses(self) -> list[tuple[float, Pose2]]:

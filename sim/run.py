@@ -32,7 +32,6 @@ from mapping import (
     atomic_write_bytes,
     check_writable_dir,
     crop_unknown,
-    integrate_scan_into,
     resample_onto,
     union_canvas,
     unknown_name,
@@ -40,6 +39,7 @@ from mapping import (
 )
 from sim.explore import CONTROLLERS
 from sim.laser import LaserConfig, RasterCaster
+from sim.mappers import DEFAULT_MAPPER, MAPPERS, Mapper, SlamMapper, check_mapper, map_of
 from sim.noise import ODOM_PERIOD_S, NoiseProfile, Odometry, ScanNoise, SurfaceField, check_level
 from sim.truth import ground_truth, sample_starts
 from sim.worlds import World, make_world
@@ -49,7 +49,8 @@ ROBOT_RADIUS_M = 0.15
 #: The laser casts on a raster of this resolution, whatever the map's.
 CAST_RESOLUTION_M = 0.05
 #: A beam without a return clears at most this far (like gmapping's maxUrange below maxRange).
-FREE_LIMIT_M = 3.0
+COVERAGE_PERIOD_S = 5.0  # how often the team's coverage is checked against stop_coverage
+RECORD_PERIOD_S = 2.0  # how often an observer is shown the growing maps
 #: The map canvas reaches this far beyond the world, so drift and jumps stay on it.
 MAP_MARGIN_M = 4.0
 
@@ -72,6 +73,7 @@ class SimConfig:
     laser: LaserConfig = field(default_factory=LaserConfig)
     controller: str = "frontier"
     stop_coverage: float | None = 0.97
+    mapper: str | tuple[str, ...] = DEFAULT_MAPPER
     noise: tuple[NoiseProfile, ...] | None = None
     image_resolution_m: float | None = None
 
@@ -89,6 +91,15 @@ class SimConfig:
                 f"got {len(levels)} noise levels for {self.robot_count} robots; give one, or one per robot"
             )
         object.__setattr__(self, "noise_levels", levels)
+        mappers = (self.mapper,) if isinstance(self.mapper, str) else tuple(self.mapper)
+        mappers = tuple(check_mapper(m) for m in mappers)
+        if len(mappers) == 1:
+            mappers = mappers * int(self.robot_count)
+        if len(mappers) != self.robot_count:
+            raise ConfigError(
+                f"got {len(mappers)} mappers for {self.robot_count} robots; give one, or one per robot"
+            )
+        object.__setattr__(self, "mapper", mappers)
         if self.noise is not None and len(self.noise) != self.robot_count:
             raise ConfigError(f"got {len(self.noise)} noise profiles for {self.robot_count} robots")
         for name in ("seed", "world_seed"):
@@ -113,22 +124,28 @@ class SimConfig:
         d = asdict(self)
         d["world"] = str(self.world)
         d["noise_levels"] = list(self.noise_levels)  # type: ignore[arg-type]
+        d["mapper"] = list(self.mapper)
         d["noise"] = [p.as_dict() for p in self.profiles()]
         return d
 
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """Poses at every scan: ``t_s (N,)``, ``true (N, 3)`` in the world, ``est (N, 3)`` in the map frame."""
+    """Poses at every scan: ``t_s (N,)``, ``true (N, 3)`` in the world; the mapper's estimate
+    ``est (N, 3)`` and odometry ``odom (N, 3)``, both in the map frame (equal for ``odometry-v0``)."""
 
     t_s: np.ndarray
     true: np.ndarray
     est: np.ndarray
+    odom: np.ndarray
 
     def to_csv(self) -> bytes:
-        rows = ["t_s,true_x,true_y,true_yaw,est_x,est_y,est_yaw"]
-        for t, a, b in zip(self.t_s, self.true, self.est, strict=True):
-            rows.append(f"{t:.3f},{a[0]:.6f},{a[1]:.6f},{a[2]:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}")
+        rows = ["t_s,true_x,true_y,true_yaw,est_x,est_y,est_yaw,odom_x,odom_y,odom_yaw"]
+        for t, a, b, o in zip(self.t_s, self.true, self.est, self.odom, strict=True):
+            rows.append(
+                f"{t:.3f},{a[0]:.6f},{a[1]:.6f},{a[2]:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f},"
+                f"{o[0]:.6f},{o[1]:.6f},{o[2]:.6f}"
+            )
         return ("\n".join(rows) + "\n").encode()
 
 
@@ -150,6 +167,8 @@ class RobotResult:
     map_world: OccupancyGrid
     trajectory: Trajectory
     pose_jumps: int = 0
+    mapper: str = DEFAULT_MAPPER
+    mapping: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,6 +266,221 @@ def _versions() -> dict:
     }
 
 
+class Controller(Protocol):
+    """Drives one robot: from its pose estimate, its own map and its latest scan, a velocity command."""
+
+    def command(
+        self,
+        t_s: float,
+        est: Pose2,
+        logodds: np.ndarray,
+        spec: GridSpec,
+        ranges: np.ndarray,
+        angles: np.ndarray,
+    ) -> tuple[float, float]:
+        """``(v_mps, w_radps)``: forward speed and turn rate until the next scan."""
+
+
+class Simulation:
+    """Robots exploring a world, one physics step at a time, in the spirit of Gymnasium's ``Env``.
+
+    :meth:`reset` builds the world, the robots, their noise, mappers and
+    controllers from the config's seeds; :meth:`step` advances by one physics
+    step of :data:`PHYSICS_DT_S` (scanning, mapping and commanding the robots
+    when a scan is due) and says whether the run is over (duration reached, or
+    the team has mapped ``stop_coverage`` of the free space); :meth:`result`
+    gathers the maps and trajectories. The same config gives the same bytes.
+    """
+
+    def __init__(self, cfg: SimConfig, observer: SimObserver | None = None) -> None:
+        self.cfg = cfg
+        self.observer = observer
+        self.done = True
+
+    def reset(self) -> None:
+        """Start over from the config: every random stream is drawn anew from ``cfg.seed``."""
+        cfg = self.cfg
+        self._t_wall = time.perf_counter()
+        self.world = world = make_world(cfg.world, cfg.world_seed, image_resolution_m=cfg.image_resolution_m)
+        laser = cfg.laser
+        ss = np.random.SeedSequence(cfg.seed)
+        start_ss, surface_ss, *robot_ss = ss.spawn(2 + cfg.robot_count)
+        self.starts = starts = sample_starts(
+            world,
+            cfg.robot_count,
+            np.random.default_rng(start_ss),
+            robot_radius_m=ROBOT_RADIUS_M,
+            resolution_m=min(cfg.resolution_m, 0.05),
+        )
+        self.truth = truth = ground_truth(world, cfg.resolution_m, starts_xy=[(p.x, p.y) for p in starts])
+        cast_spec = world.grid_spec(CAST_RESOLUTION_M)
+        self._caster = RasterCaster(world.rasterize(cast_spec, grow_cells=0.0), cast_spec, laser)
+        self._space = space = build_space(world)
+        self.profiles = profiles = cfg.profiles()
+        self._angles = laser.angles()
+        surface = SurfaceField(world.bounds, np.random.default_rng(surface_ss))
+        self._robots, self._odoms, self._scan_noise, self._ctrls, self.mappers = [], [], [], [], []
+        for k, start in enumerate(starts):
+            odom_ss, scan_ss, ctrl_ss = robot_ss[k].spawn(3)
+            self._robots.append(_Robot(k, space, start))
+            self._odoms.append(Odometry(profiles[k], np.random.default_rng(odom_ss), start))
+            self._scan_noise.append(
+                ScanNoise(
+                    profiles[k], np.random.default_rng(scan_ss), laser.range_min_m, laser.range_max_m, surface
+                )
+            )
+            self._ctrls.append(CONTROLLERS[cfg.controller](np.random.default_rng(ctrl_ss), ROBOT_RADIUS_M))
+            canvas = union_canvas([truth.spec], [start.inverse()], resolution_m=cfg.resolution_m)
+            m = round(MAP_MARGIN_M / cfg.resolution_m)
+            ox, oy, _ = canvas.origin
+            spec = GridSpec(
+                (canvas.shape[0] + 2 * m, canvas.shape[1] + 2 * m),
+                cfg.resolution_m,
+                Pose2(ox - m * cfg.resolution_m, oy - m * cfg.resolution_m, 0.0),
+            )
+            self.mappers.append(MAPPERS[cfg.mapper[k]](spec, laser, cfg.resolution_m, profiles[k].level))
+        if self.observer is not None:
+            self.observer.start(world, truth, [r.name for r in self._robots], starts)
+        self.n_steps = max(1, round(cfg.duration_s / PHYSICS_DT_S))
+        self._odom_every = max(1, round(ODOM_PERIOD_S / PHYSICS_DT_S))
+        self._scan_period = 1.0 / laser.rate_hz
+        self._next_scan, self._next_record, self._next_cover = 0.0, 0.0, COVERAGE_PERIOD_S
+        self._truth_free = truth.free
+        self._n_truth_free = max(1, int(self._truth_free.sum()))
+        self._traj: list[list[tuple]] = [[] for _ in self._robots]
+        n = len(self._robots)
+        # others[k]: every robot but k (the circles robot k's laser sees).
+        self._others = np.array([[j for j in range(n) if j != k] for k in range(n)], np.int64)
+        self._true_poses = [r.pose for r in self._robots]
+        self.coverage = 0.0
+        self.step_count = 0
+        self.done = False
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time now."""
+        return self.step_count * PHYSICS_DT_S
+
+    def step(self) -> bool:
+        """One physics step (and the scans due in it); returns whether the run is over."""
+        if self.done:
+            raise RuntimeError("the simulation is over (or not started): call reset() first")
+        cfg, t = self.cfg, self.t_s
+        if t >= self._next_scan - 1e-9:
+            self._next_scan += self._scan_period
+            self._scan_all(t)
+            if cfg.stop_coverage is not None and t >= self._next_cover:
+                self._next_cover += COVERAGE_PERIOD_S
+                self.coverage = self._coverage()
+                if self.coverage >= cfg.stop_coverage:
+                    self.done = True
+                    return True
+        self._space.step(PHYSICS_DT_S)
+        self.step_count += 1
+        self._true_poses = [r.pose for r in self._robots]
+        if self.step_count % self._odom_every == 0:
+            for k, o in enumerate(self._odoms):
+                o.update(self._true_poses[k])
+                o.maybe_jump(ODOM_PERIOD_S)
+        self.done = self.step_count >= self.n_steps
+        return self.done
+
+    def _scan_all(self, t: float) -> None:
+        """Every robot scans at once, in one cast (each sees the others as circles), maps and is commanded."""
+        angles, observer = self._angles, self.observer
+        real = np.stack([sn.jitter(angles) for sn in self._scan_noise])
+        circles = np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in self._true_poses])
+        others = self._others
+        scans = self._caster.cast_many(self._true_poses, real, circles[others] if others.size else None)
+        for k, r in enumerate(self._robots):
+            pose = self._true_poses[k]
+            odom = self._odoms[k].peek(pose)
+            ranges = self._scan_noise[k].corrupt(scans[k], pose, real[k])
+            mapper = self.mappers[k]
+            est = mapper.update(t, ranges, angles, odom)
+            r.v, r.w = self._ctrls[k].command(t, est, mapper.logodds, mapper.spec, ranges, angles)
+            self._traj[k].append((t, *pose, *est, *odom))
+            if observer is not None:
+                observer.scan(t, k, pose, est, ranges, angles)
+        if observer is not None and t >= self._next_record - 1e-9:
+            self._next_record += RECORD_PERIOD_S
+            for k, mapper in enumerate(self.mappers):
+                observer.map(t, k, crop_unknown(map_of(mapper), 2), self.starts[k])
+
+    def _coverage(self) -> float:
+        """The share of the truth's free cells some robot's map knows (placed with the true transforms)."""
+        known = np.zeros(self.truth.shape, bool)
+        for mapper, start in zip(self.mappers, self.starts, strict=True):
+            known |= resample_onto(map_of(mapper), self.truth.spec, start).known
+        return float((known & self._truth_free).sum()) / self._n_truth_free
+
+    def result(self) -> SimResult:
+        """The maps, trajectories and mapping statistics of the run so far (the mappers finish first)."""
+        cfg = self.cfg
+        results = []
+        for k, (r, mapper) in enumerate(zip(self._robots, self.mappers, strict=True)):
+            mapper.finish()
+            own = crop_unknown(map_of(mapper), margin_cells=4)
+            tr = np.array(self._traj[k], np.float64).reshape(-1, 10)
+            trajectory = Trajectory(tr[:, 0].copy(), tr[:, 1:4].copy(), tr[:, 4:7].copy(), tr[:, 7:10].copy())
+            results.append(
+                RobotResult(
+                    name=r.name,
+                    noise_level=cfg.noise_levels[k] if cfg.noise is None else self.profiles[k].level,  # type: ignore[index]
+                    noise=self.profiles[k],
+                    map_to_world=self.starts[k],
+                    map=own,
+                    map_world=resample_onto(own, self.truth.spec, self.starts[k]),
+                    trajectory=trajectory,
+                    pose_jumps=self._odoms[k].jumps,
+                    mapper=mapper.id,
+                    mapping=mapping_stats(mapper, trajectory, self.starts[k]),
+                )
+            )
+        coverage = self._coverage()
+        wall = time.perf_counter() - self._t_wall
+        sim_time = self.t_s
+        result = SimResult(
+            cfg,
+            self.world,
+            self.truth,
+            tuple(results),
+            sim_time,
+            coverage,
+            {"wall_s": wall, "real_time_factor": sim_time / wall if wall > 0 else math.inf},
+        )
+        if self.observer is not None:
+            self.observer.finish(result)
+        return result
+
+
+#: A loop closure is wrong when its relative pose is further than this from the true one.
+WRONG_CLOSURE_M, WRONG_CLOSURE_RAD = 0.3, math.radians(3.0)
+
+
+def mapping_stats(mapper: Mapper, trajectory: Trajectory, map_to_world: Pose2) -> dict:
+    """What ``run.json`` records of a robot's mapping: fallbacks, loop closures, and how many were wrong.
+
+    A closure is checked against the true poses of its two keyframes (from the
+    trajectory, in the robot's map frame): wrong beyond :data:`WRONG_CLOSURE_M`
+    or :data:`WRONG_CLOSURE_RAD`.
+    """
+    out = {k: v for k, v in mapper.stats().items() if k != "config"}
+    if not isinstance(mapper, SlamMapper):
+        return out
+    slam = mapper.slam
+    row = {float(t): i for i, t in enumerate(trajectory.t_s)}
+    to_map = map_to_world.inverse()
+    wrong = 0
+    for c in slam.loop_closures:
+        ti, tj = (trajectory.true[row[float(slam.keyframes[n].t_s)]] for n in (c.i, c.j))
+        truth = to_map.compose(Pose2(*ti)).inverse().compose(to_map.compose(Pose2(*tj)))
+        d = truth.inverse().compose(c.measured)
+        wrong += math.hypot(d.x, d.y) > WRONG_CLOSURE_M or abs(d.yaw) > WRONG_CLOSURE_RAD
+    out["wrong_loop_closures"] = wrong
+    return out
+
+
 def run_simulation(
     cfg: SimConfig, progress: Callable[[float], None] | None = None, observer: SimObserver | None = None
 ) -> SimResult:
@@ -255,157 +489,15 @@ def run_simulation(
     ``progress(fraction_done)`` is called now and then; ``observer`` sees every
     scan and the growing maps (see :class:`SimObserver`).
     """
-    t_wall = time.perf_counter()
-    world = make_world(cfg.world, cfg.world_seed, image_resolution_m=cfg.image_resolution_m)
-    laser = cfg.laser
-    ss = np.random.SeedSequence(cfg.seed)
-    start_ss, surface_ss, *robot_ss = ss.spawn(2 + cfg.robot_count)
-    starts = sample_starts(
-        world,
-        cfg.robot_count,
-        np.random.default_rng(start_ss),
-        robot_radius_m=ROBOT_RADIUS_M,
-        resolution_m=min(cfg.resolution_m, 0.05),
-    )
-    truth = ground_truth(world, cfg.resolution_m, starts_xy=[(p.x, p.y) for p in starts])
-    cast_spec = world.grid_spec(CAST_RESOLUTION_M)
-    caster = RasterCaster(world.rasterize(cast_spec, grow_cells=0.0), cast_spec, laser)
-    space = build_space(world)
-    profiles = cfg.profiles()
-    angles = laser.angles()
-    surface = SurfaceField(world.bounds, np.random.default_rng(surface_ss))
-    robots, odoms, scan_noise, ctrls, maps, map_specs = [], [], [], [], [], []
-    for k, start in enumerate(starts):
-        odom_ss, scan_ss, ctrl_ss = robot_ss[k].spawn(3)
-        robots.append(_Robot(k, space, start))
-        odoms.append(Odometry(profiles[k], np.random.default_rng(odom_ss), start))
-        scan_noise.append(
-            ScanNoise(
-                profiles[k], np.random.default_rng(scan_ss), laser.range_min_m, laser.range_max_m, surface
-            )
-        )
-        ctrls.append(CONTROLLERS[cfg.controller](np.random.default_rng(ctrl_ss), ROBOT_RADIUS_M))
-        canvas = union_canvas([truth.spec], [start.inverse()], resolution_m=cfg.resolution_m)
-        m = round(MAP_MARGIN_M / cfg.resolution_m)
-        ox, oy, _ = canvas.origin
-        spec = GridSpec(
-            (canvas.shape[0] + 2 * m, canvas.shape[1] + 2 * m),
-            cfg.resolution_m,
-            Pose2(ox - m * cfg.resolution_m, oy - m * cfg.resolution_m, 0.0),
-        )
-        map_specs.append(spec)
-        maps.append(np.zeros(spec.shape, np.float32))
-    names = [r.name for r in robots]
-    if observer is not None:
-        observer.start(world, truth, names, starts)
-
-    n_steps = max(1, round(cfg.duration_s / PHYSICS_DT_S))
-    odom_every = max(1, round(ODOM_PERIOD_S / PHYSICS_DT_S))
-    scan_period = 1.0 / laser.rate_hz
-    next_scan = 0.0
-    record_every = 2.0
-    next_record = 0.0
-    next_cover = 5.0
-    truth_free = truth.free
-    n_truth_free = max(1, int(truth_free.sum()))
-    traj: list[list[tuple]] = [[] for _ in robots]
-    # others[k]: every robot but k (the circles robot k's laser sees).
-    others = np.array([[j for j in range(len(robots)) if j != k] for k in range(len(robots))], np.int64)
-    true_poses = [r.pose for r in robots]
-    coverage = 0.0
-    t = 0.0
-    step = 0
-    report_every = max(1, n_steps // 100)
-    while step < n_steps:
-        t = step * PHYSICS_DT_S
-        if t >= next_scan - 1e-9:
-            next_scan += scan_period
-            # All robots scan at once, in one cast; each sees the others as circles.
-            real = np.stack([sn.jitter(angles) for sn in scan_noise])
-            circles = np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in true_poses])
-            scans = caster.cast_many(true_poses, real, circles[others] if others.size else None)
-            for k, r in enumerate(robots):
-                pose = true_poses[k]
-                est = odoms[k].peek(pose)
-                ranges = scan_noise[k].corrupt(scans[k], pose, real[k])
-                valid = ~np.isnan(ranges)
-                integrate_scan_into(
-                    maps[k],
-                    map_specs[k],
-                    ranges[valid],
-                    angles[valid],
-                    est,
-                    range_min_m=laser.range_min_m,
-                    range_max_m=laser.range_max_m,
-                    free_limit_m=FREE_LIMIT_M,
-                )
-                r.v, r.w = ctrls[k].command(t, est, maps[k], map_specs[k], ranges, angles)
-                traj[k].append((t, *pose, *est))
-                if observer is not None:
-                    observer.scan(t, k, pose, est, ranges, angles)
-            if observer is not None and t >= next_record - 1e-9:
-                next_record += record_every
-                for k in range(len(robots)):
-                    grown = crop_unknown(OccupancyGrid(maps[k], cfg.resolution_m, map_specs[k].origin), 2)
-                    observer.map(t, k, grown, starts[k])
-            if cfg.stop_coverage is not None and t >= next_cover:
-                next_cover += 5.0
-                coverage = _coverage(maps, map_specs, starts, truth, truth_free, n_truth_free)
-                if coverage >= cfg.stop_coverage:
-                    break
-        space.step(PHYSICS_DT_S)
-        step += 1
-        true_poses = [r.pose for r in robots]
-        if step % odom_every == 0:
-            for k, o in enumerate(odoms):
-                o.update(true_poses[k])
-                o.maybe_jump(ODOM_PERIOD_S)
-        if progress is not None and step % report_every == 0:
-            progress(step / n_steps)
-    sim_time = step * PHYSICS_DT_S
+    sim = Simulation(cfg, observer)
+    sim.reset()
+    report_every = max(1, sim.n_steps // 100)
+    while not sim.step():
+        if progress is not None and sim.step_count % report_every == 0:
+            progress(sim.step_count / sim.n_steps)
     if progress is not None:
         progress(1.0)
-
-    results = []
-    for k, r in enumerate(robots):
-        full = OccupancyGrid(maps[k], cfg.resolution_m, map_specs[k].origin)
-        own = crop_unknown(full, margin_cells=4)
-        tr = np.array(traj[k], np.float64).reshape(-1, 7)
-        results.append(
-            RobotResult(
-                name=r.name,
-                noise_level=cfg.noise_levels[k] if cfg.noise is None else profiles[k].level,  # type: ignore[index]
-                noise=profiles[k],
-                map_to_world=starts[k],
-                map=own,
-                map_world=resample_onto(own, truth.spec, starts[k]),
-                trajectory=Trajectory(tr[:, 0].copy(), tr[:, 1:4].copy(), tr[:, 4:7].copy()),
-                pose_jumps=odoms[k].jumps,
-            )
-        )
-    coverage = _coverage(maps, map_specs, starts, truth, truth_free, n_truth_free)
-    wall = time.perf_counter() - t_wall
-    result = SimResult(
-        cfg,
-        world,
-        truth,
-        tuple(results),
-        sim_time,
-        coverage,
-        {"wall_s": wall, "real_time_factor": sim_time / wall if wall > 0 else math.inf},
-    )
-    if observer is not None:
-        observer.finish(result)
-    return result
-
-
-def _coverage(maps, specs, starts, truth, truth_free, n_truth_free) -> float:
-    """The share of the truth's free cells that some robot's map knows (mapped with the true transforms)."""
-    known = np.zeros(truth.shape, bool)
-    for lo, spec, start in zip(maps, specs, starts, strict=True):
-        g = OccupancyGrid(lo, spec.resolution_m, spec.origin)
-        known |= resample_onto(g, truth.spec, start).known
-    return float((known & truth_free).sum()) / n_truth_free
+    return sim.result()
 
 
 def run_json(result: SimResult) -> dict:
@@ -426,6 +518,7 @@ def run_json(result: SimResult) -> dict:
         "resolution_m": cfg.resolution_m,
         "laser": cfg.laser.as_dict(),
         "controller": cfg.controller,
+        "mapper": list(cfg.mapper),
         "stop_coverage": cfg.stop_coverage,
         "physics_dt_s": PHYSICS_DT_S,
         "robot_radius_m": ROBOT_RADIUS_M,
@@ -441,6 +534,8 @@ def run_json(result: SimResult) -> dict:
                 "map_world": f"{r.name}.world.yaml",
                 "trajectory": f"{r.name}.trajectory.csv",
                 "pose_jumps": r.pose_jumps,
+                "mapper": r.mapper,
+                "mapping": r.mapping,
             }
             for r in result.robots
         ],

@@ -131,7 +131,8 @@ def test_written_files_read_back(tmp_path, noisy_run):
         assert "start_pose_world" not in r  # it always equalled map_to_world
         assert own.known.any()
         traj = np.loadtxt(tmp_path / r["trajectory"], delimiter=",", skiprows=1)
-        assert traj.shape[1] == 7
+        assert traj.shape[1] == 10  # time, true, the mapper's estimate, odometry
+        assert r["mapper"] == "odometry-v0" and np.array_equal(traj[:, 4:7], traj[:, 7:10])
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,188 @@
+"""Mappers: the map a robot makes from its own scans and odometry, behind versioned ids.
+
+* ``odometry-v0``: every scan integrated at the odometry pose (dead reckoning),
+  the simulator's only mapper before SLAM; kept so that ``-v0`` runs reproduce.
+* ``scan-match-v0``: :class:`mapping.slam.Slam`'s front end alone.
+* ``graph-v0``: the front end plus loop closure and pose-graph optimisation.
+
+The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
+(:class:`SlamWeakness`: the search window, the refinement's iterations and the
+score a loop closure needs), so that at high levels the algorithm fails on
+the scans it gets (narrow windows miss large odometry errors, loose closures
+accept look-alike places) instead of defects being painted on. A mapper's map
+and poses are in the robot's own frame, which starts at its start pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from typing import Protocol
+
+import numpy as np
+
+from mapping import ConfigError, GridSpec, OccupancyGrid, Pose2, integrate_scan_into, unknown_name
+from mapping.slam import Slam, SlamConfig
+from sim.laser import LaserConfig
+
+#: No-return beams clear free space this far (m): far enough to map rooms, short enough not to smear.
+FREE_LIMIT_M = 3.0
+
+
+@dataclass(frozen=True)
+class SlamWeakness:
+    """What a noise level takes from the SLAM: a narrower search, fewer refinement steps, looser closures."""
+
+    search_xy_m: float
+    search_turn_deg: float
+    refine_iterations: int
+    loop_min_score: float
+
+    @classmethod
+    def from_level(cls, level: float) -> SlamWeakness:
+        """Linear between the level-0 and level-1 presets (:data:`WEAKNESS_PRESETS`)."""
+        lo, hi = WEAKNESS_PRESETS
+        mix = lambda a, b: a + (b - a) * level  # noqa: E731
+        return cls(
+            mix(lo.search_xy_m, hi.search_xy_m),
+            mix(lo.search_turn_deg, hi.search_turn_deg),
+            round(mix(lo.refine_iterations, hi.refine_iterations)),
+            mix(lo.loop_min_score, hi.loop_min_score),
+        )
+
+
+#: The weaknesses at level 0 and at level 1.
+WEAKNESS_PRESETS = (SlamWeakness(0.3, 8.0, 10, 0.6), SlamWeakness(0.08, 2.0, 1, 0.3))
+
+
+class Mapper(Protocol):
+    """What the simulation asks of a robot's mapper, once per scan."""
+
+    id: str
+
+    def update(self, t_s: float, ranges: np.ndarray, angles: np.ndarray, odom: Pose2) -> Pose2:
+        """Take a scan and the odometry pose; return the robot's pose estimate in its map frame."""
+
+    @property
+    def logodds(self) -> np.ndarray: ...
+
+    @property
+    def spec(self) -> GridSpec: ...
+
+    def finish(self) -> None: ...
+
+    def stats(self) -> dict: ...
+
+
+class OdometryMapper:
+    """``odometry-v0``: scans integrated at the odometry pose, on a fixed canvas."""
+
+    id = "odometry-v0"
+
+    def __init__(self, spec: GridSpec, laser: LaserConfig) -> None:
+        self._spec, self.laser = spec, laser
+        self._logodds = np.zeros(spec.shape, np.float32)
+
+    @property
+    def logodds(self) -> np.ndarray:
+        return self._logodds
+
+    @property
+    def spec(self) -> GridSpec:
+        return self._spec
+
+    def update(self, t_s: float, ranges: np.ndarray, angles: np.ndarray, odom: Pose2) -> Pose2:
+        valid = ~np.isnan(ranges)
+        integrate_scan_into(
+            self._logodds,
+            self._spec,
+            ranges[valid],
+            angles[valid],
+            odom,
+            range_min_m=self.laser.range_min_m,
+            range_max_m=self.laser.range_max_m,
+            free_limit_m=FREE_LIMIT_M,
+        )
+        return odom
+
+    def finish(self) -> None:
+        pass
+
+    def stats(self) -> dict:
+        return {"mapper": self.id}
+
+
+class SlamMapper:
+    """``scan-match-v0`` and ``graph-v0``: :class:`mapping.slam.Slam` with the level's weaknesses."""
+
+    def __init__(self, mapper_id: str, config: SlamConfig) -> None:
+        self.id = mapper_id
+        self.slam = Slam(config)
+
+    @property
+    def logodds(self) -> np.ndarray:
+        return self.slam.logodds
+
+    @property
+    def spec(self) -> GridSpec:
+        return self.slam.spec
+
+    def update(self, t_s: float, ranges: np.ndarray, angles: np.ndarray, odom: Pose2) -> Pose2:
+        return self.slam.add_scan(t_s, ranges, angles, odom)
+
+    def finish(self) -> None:
+        self.slam.finish()
+
+    def stats(self) -> dict:
+        s = self.slam
+        return {
+            "mapper": self.id,
+            "keyframes": len(s.keyframes),
+            "fallbacks": s.fallbacks,
+            "loop_closures": len(s.loop_closures),
+            "config": asdict(s.config),
+        }
+
+
+def slam_config(laser: LaserConfig, resolution_m: float, level: float, *, loop_closure: bool) -> SlamConfig:
+    """The SLAM settings of a simulated robot: its laser, its map resolution, its level's weaknesses."""
+    w = SlamWeakness.from_level(level)
+    return replace(
+        SlamConfig(),
+        resolution_m=resolution_m,
+        range_min_m=laser.range_min_m,
+        range_max_m=laser.range_max_m,
+        free_limit_m=FREE_LIMIT_M,
+        search_xy_m=w.search_xy_m,
+        search_turn_rad=math.radians(w.search_turn_deg),
+        refine_iterations=w.refine_iterations,
+        loop_min_score=w.loop_min_score,
+        loop_closure=loop_closure,
+    )
+
+
+MapperFactory = Callable[[GridSpec, LaserConfig, float, float], Mapper]
+#: Versioned mapper ids: each factory takes (the odometry mapper's canvas, laser, resolution, level).
+MAPPERS: dict[str, MapperFactory] = {
+    "odometry-v0": lambda spec, laser, res, level: OdometryMapper(spec, laser),
+    "scan-match-v0": lambda spec, laser, res, level: SlamMapper(
+        "scan-match-v0", slam_config(laser, res, level, loop_closure=False)
+    ),
+    "graph-v0": lambda spec, laser, res, level: SlamMapper(
+        "graph-v0", slam_config(laser, res, level, loop_closure=True)
+    ),
+}
+DEFAULT_MAPPER = "odometry-v0"
+
+
+def check_mapper(mapper_id: str) -> str:
+    if mapper_id not in MAPPERS:
+        raise ConfigError(unknown_name("mapper", mapper_id, MAPPERS))
+    return mapper_id
+
+
+def map_of(mapper: Mapper) -> OccupancyGrid:
+    """A copy of the mapper's map as it is now."""
+    spec = mapper.spec
+    return OccupancyGrid(np.array(mapper.logodds, np.float32, copy=True), spec.resolution_m, spec.origin)
