@@ -223,3 +223,41 @@ def test_bad_params_are_refused(kwargs, match):
 def test_boundary_params_are_accepted():
     RuleParams(sharpness=0.0, occupied_share=1.0, reject_below=0.0)
     RuleParams(reject_below=1.0, occupied_share=1e-6)
+
+
+def test_a_very_sharp_softmax_is_a_hard_choice_without_overflow():
+    """k = 1000: exp(k q) overflows a float64 unless each cell is shifted by its own maximum."""
+    lo = np.array([[[-2.0, -2.0]], [[-4.0, -4.0]], [[0.0, -3.0]]], np.float32)  # map 2 knows cell 1 only
+    q = np.array([[[0.9, 0.01]], [[0.8, 0.11]], [[0.95, 0.21]]])
+    f = fuse_weighted(lo, lo != 0, q, RuleParams(sharpness=1000.0))
+    assert np.isfinite(f.weights).all() and np.isfinite(f.logodds).all()
+    np.testing.assert_allclose(f.weights[:, 0, 0], [1.0, 0.0, 0.0], atol=1e-12)  # map 2 is unknown there
+    np.testing.assert_allclose(f.weights[:, 0, 1], [0.0, 0.0, 1.0], atol=1e-12)  # poor everywhere, yet chosen
+    assert f.logodds[0].tolist() == [-2.0, -3.0]
+
+
+def test_a_weakly_occupied_cell_never_joins_the_free_vote():
+    """A calls the cell occupied with log-odds 0.8 (just above ROS's 0.62); B, far better, calls it free."""
+    lo, known = cells([0.8], [-4.0])
+    assert known.all()
+    f = fuse_weighted(lo, known, quality([0.1], [0.9]))
+    assert f.logodds[0, 0] == -4.0 and f.weights[0, 0, 0] == 0.0
+
+
+def test_a_map_off_the_canvas_is_named_and_one_map_merges_to_itself():
+    a = OccupancyGrid(np.full((2, 2), 4.0, np.float32), 0.1)
+    other = OccupancyGrid(np.zeros((2, 3), np.float32), 0.1)
+    with pytest.raises(GridMismatchError, match=r"^map 2 is on .*, not on map 0's .*: align them first$"):
+        merge_aligned([a, a, other], "max")
+    with pytest.raises(GridMismatchError, match=r"^merging needs at least one map$"):
+        merge_aligned([], "naive")
+    for method in ("naive", "max"):
+        out, fusion = merge_aligned([a], method)
+        assert out == a and fusion.weights.tolist() == [[[1.0, 1.0], [1.0, 1.0]]]
+
+
+def test_unknown_method_message_names_the_kind():
+    with pytest.raises(
+        ConfigError, match=r"^unknown merge method 'rejekt'; did you mean 'reject'\? valid: naive"
+    ):
+        get_rule("rejekt")

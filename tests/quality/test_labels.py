@@ -300,3 +300,16 @@ def test_true_region_quality_uses_the_configured_fragment_size():
     assert np.nanmin(region) == 1.0
     rows, cols = np.nonzero(np.isfinite(region))
     assert rows.min() >= 0 and rows.max() < 8 + 24 and cols.max() < 8 + 24  # from the 8-cell lattice
+
+
+def test_label_fragments_uses_its_config_for_psi_and_fragment_size():
+    t = rooms()
+    drifted = OccupancyGrid(np.roll(t.logodds, (2, -1), axis=(0, 1)), 0.05)
+    pos = np.array([[8, 8], [16, 24]])
+    searched = label_fragments(drifted, t, pos)
+    assert searched.good.all() and (searched.psi_local == 0).all()  # the default search forgives drift
+    rigid = label_fragments(drifted, t, pos, LabelConfig(max_shift_cells=0))
+    assert not rigid.good.any() and (rigid.psi_local > GOOD_PSI_CELLS).all()
+    small = label_fragments(t, t, pos, LabelConfig(size=24, view_cells=20, view_offset=2))
+    assert small.map.shape == small.truth.shape == (2, 24, 24)
+    np.testing.assert_array_equal(small.truth[1], t.prob[16:40, 24:48])
