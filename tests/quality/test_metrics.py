@@ -7,6 +7,7 @@ from mapping import GridMismatchError, OccupancyGrid
 from quality.metrics import (
     PictureDistance,
     acceptance_index,
+    balanced_accuracy,
     l1_distance_to,
     mean_class_distance,
     picture_distance,
@@ -89,3 +90,18 @@ def test_acceptance_index_counts_agreements_and_disagreements():
     c = tri([[0, 0, 0, 0, -1, 0]])
     assert acceptance_index(a, c) == pytest.approx(3 / 5)  # occupied vs free counts as a disagreement
     assert acceptance_index(tri([[100, -1]]), tri([[-1, 0]])) == 0.0  # no commonly known cell
+
+
+def test_a_mask_of_zeros_and_ones_is_read_as_booleans():
+    t, m = tri([[100, 0, 0, 0]]), tri([[0, 0, 0, 0]])
+    as_bool = picture_distance(t, m, mask=np.array([[False, True, True, True]]))
+    as_int = picture_distance(t, m, mask=np.array([[0, 1, 1, 1]]))
+    assert as_int == as_bool
+
+
+def test_balanced_accuracy_is_the_mean_recall():
+    assert balanced_accuracy([[8, 2], [0, 90]]) == pytest.approx(0.9)  # recalls 0.8 and 1.0
+    assert balanced_accuracy([[1, 0], [0, 1]]) == 1.0
+    assert balanced_accuracy([[3, 1], [2, 2]]) == pytest.approx((0.75 + 0.5) / 2)
+    assert balanced_accuracy([[0, 0], [5, 5]]) == pytest.approx(0.25)  # a class without fragments counts 0
+    assert balanced_accuracy(np.array([[2, 2], [1, 3]], np.int64)) == pytest.approx((0.5 + 0.75) / 2)

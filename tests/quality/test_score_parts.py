@@ -85,8 +85,16 @@ def test_report_fields(clean_and_noisy, model):
     assert d["poor_fragments"] == int((r.fragment_good < 0.5).sum())
     assert r.lattice_score == pytest.approx(float(np.mean(r.fragment_good.astype(np.float64))))
     none = QualityReport(None, 0, np.full((2, 2), np.nan, np.float32), 0.05, np.zeros(0), np.zeros((0, 2)))
-    assert none.lattice_score is None
-    assert "32x32-cell windows" in none.as_dict()["message"] and none.as_dict()["covered_cells"] == 0
+    assert none.lattice_score is None and none.as_dict()["covered_cells"] == 0
+    assert none.as_dict()["message"] == (
+        "no fragment qualifies: none of the 32x32-cell windows has enough known and occupied cells "
+        "(>= 40 % known, >= 2.5 % occupied)"
+    )
+    # A fragment is poor below P(good) 0.5; exactly 0.5 is not poor.
+    three = QualityReport(
+        0.5, 3, np.zeros((2, 2), np.float32), 0.05, np.array([0.2, 0.5, 0.7]), np.zeros((3, 2))
+    )
+    assert three.as_dict()["poor_fragments"] == 1 and three.as_dict()["covered_cells"] == 4
 
 
 def test_heatmap_colours():

@@ -249,3 +249,23 @@ def test_pose_jumps_come_at_the_rate_and_move_by_the_sigmas():
     assert 0.18 < np.std(moves) < 0.22 and 0.09 < np.std(turns) < 0.11
     none = Odometry(NoiseProfile(jump_sigma_m=1.0), np.random.default_rng(7), Pose2(0.0, 0.0, 0.0))
     assert not any(none.maybe_jump(10.0) for _ in range(100)) and none.jumps == 0
+
+
+def test_dark_patches_are_found_where_the_beams_end_in_the_world():
+    """The robot faces north (yaw pi/2); beams at 0 and pi go north and south. Only the north-west
+    quadrant is dark, the rest sits exactly at the dark fraction (not below it: not dark)."""
+    field = SurfaceField((0.0, 0.0, 10.0, 10.0), np.random.default_rng(5))
+    h, w = field.values.shape
+    field.values[:] = 0.3
+    north_west = (slice(h // 2, None), slice(None, w // 2))
+    field.values[north_west] = 0.0
+    n = 20000
+    angles = np.where(np.arange(n) % 2 == 0, 0.0, math.pi)
+    pose = Pose2(3.0, 5.0, math.pi / 2)  # west of the middle: the north beams end at (3, 7)
+    p = NoiseProfile(dark_fraction=0.3, range_sigma_m=0.05)
+    r = ScanNoise(p, np.random.default_rng(6), 0.1, 8.0, field).corrupt(np.full(n, 2.0), pose, angles)
+    north, south = r[0::2], r[1::2]
+    assert abs(np.isnan(north).mean() - DARK_DROP_PROB) < 0.02 and not np.isnan(south).any()
+    # Beams that were not swallowed still get their range noise.
+    kept = north[~np.isnan(north)]
+    assert 0.045 < np.std(south) < 0.055 and 0.04 < np.std(kept) < 0.06
