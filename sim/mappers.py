@@ -23,6 +23,7 @@ from typing import Protocol
 import numpy as np
 
 from mapping import ConfigError, GridSpec, OccupancyGrid, Pose2, integrate_scan_into, unknown_name
+from mapping.carmen import LaserLog
 from mapping.slam import Slam, SlamConfig
 from sim.laser import LaserConfig
 
@@ -186,3 +187,55 @@ def map_of(mapper: Mapper) -> OccupancyGrid:
     """A copy of the mapper's map as it is now."""
     spec = mapper.spec
     return OccupancyGrid(np.array(mapper.logodds, np.float32, copy=True), spec.resolution_m, spec.origin)
+
+
+@dataclass(frozen=True, eq=False)
+class LogMapping:
+    """A mapper's work on a recorded log: its map, every scan's pose ``(S, 3)`` and its statistics."""
+
+    grid: OccupancyGrid
+    t_s: np.ndarray
+    poses: np.ndarray
+    stats: dict
+
+
+#: Metres per cell of the maps made from recorded logs (the simulator's default too).
+LOG_RESOLUTION_M = 0.05
+
+
+def map_log(
+    log: LaserLog,
+    mapper_id: str,
+    *,
+    range_max_m: float,
+    resolution_m: float = LOG_RESOLUTION_M,
+    progress: Callable[[int], None] | None = None,
+) -> LogMapping:
+    """Run a mapper over a recorded laser log, at noise level 0 (no weakness added).
+
+    Only the sensor differs from a simulated robot: the log's beams and
+    ``range_max_m`` (readings beyond it count as no return). Poses are in the
+    map frame, which starts at the log's first odometry pose; ``progress(1)``
+    after every scan.
+    """
+    check_mapper(mapper_id)
+    fov = float(log.angles[-1] - log.angles[0]) * len(log.angles) / max(len(log.angles) - 1, 1)
+    laser = LaserConfig(beams=len(log.angles), fov_rad=min(fov, 2 * math.pi), range_max_m=range_max_m)
+    first = Pose2(*log.odometry[0])
+    odom = [first.inverse().compose(Pose2(*p)) for p in log.odometry]
+    xy = np.array([p[:2] for p in odom])
+    reach = range_max_m + 1.0
+    lo = np.floor((xy.min(axis=0) - reach) / resolution_m) * resolution_m
+    shape = tuple(np.ceil((xy.max(axis=0) - xy.min(axis=0) + 2 * reach) / resolution_m).astype(int)[::-1] + 1)
+    canvas = GridSpec(shape, resolution_m, Pose2(float(lo[0]), float(lo[1]), 0.0))
+    mapper = MAPPERS[mapper_id](canvas, laser, resolution_m, 0.0)
+    ranges = np.where(log.ranges >= range_max_m, np.inf, log.ranges)
+    poses = []
+    for k in range(len(log)):
+        poses.append(tuple(mapper.update(float(log.t_s[k]), ranges[k], log.angles, odom[k])))
+        if progress is not None:
+            progress(1)
+    mapper.finish()
+    if isinstance(mapper, SlamMapper):
+        poses = [tuple(p) for _, p in mapper.slam.scan_poses()]
+    return LogMapping(map_of(mapper), np.asarray(log.t_s, np.float64), np.array(poses), mapper.stats())

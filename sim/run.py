@@ -477,7 +477,7 @@ def mapping_stats(mapper: Mapper, trajectory: Trajectory, map_to_world: Pose2) -
         truth = to_map.compose(Pose2(*ti)).inverse().compose(to_map.compose(Pose2(*tj)))
         d = truth.inverse().compose(c.measured)
         wrong += math.hypot(d.x, d.y) > WRONG_CLOSURE_M or abs(d.yaw) > WRONG_CLOSURE_RAD
-    out["wrong_loop_closures"] = wrong
+    out["wrong_loop_closures"] = int(wrong)
     return out
 
 

@@ -5,7 +5,7 @@ modules import only what ``--help`` needs; each command imports its heavy
 dependencies (torch, rerun, ray, matplotlib) when it runs.
 """
 
-from benchmarks.cli import bench, evaluate, maps, merge, quality, simulate  # noqa: E402,F401,I001
+from benchmarks.cli import bench, evaluate, maps, merge, quality, simulate, slam  # noqa: E402,F401,I001
 from benchmarks.cli.app import app, main
 
 __all__ = ["app", "main"]

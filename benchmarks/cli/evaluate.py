@@ -8,11 +8,19 @@ from typing import Annotated
 import typer
 
 from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
+from benchmarks.cli.slam import (
+    DEFAULT_LOG_MAPPER,
+    LOG_RANGE_MAX_M,
+    LogArg,
+    MapperOpt,
+    RangeOpt,
+    map_recorded_log,
+)
 from benchmarks.eval.config import LOCALISATIONS, LabelStudyConfig, QualityEvalConfig
 
 eval_app = typer.Typer(
     name="eval",
-    help="Evaluation reports: map quality on held-out worlds, and what the label definition allows.",
+    help="Evaluation reports: map quality on held-out worlds, what the labels allow, SLAM on real logs.",
     no_args_is_help=True,
 )
 app.add_typer(eval_app)
@@ -130,3 +138,74 @@ def label_report(
         emit_json(summary)
         return
     typer.echo(markdown(summary), nl=False)
+
+
+@eval_app.command("slam")
+def slam_report(
+    log: LogArg,
+    relations: Annotated[
+        Path, typer.Argument(help="The benchmark's relations (t1 t2 x y z roll pitch yaw).")
+    ],
+    mapper: MapperOpt = DEFAULT_LOG_MAPPER,
+    range_max: RangeOpt = LOG_RANGE_MAX_M,
+    trajectory: Annotated[
+        Path | None,
+        typer.Option(
+            "--trajectory", help="Score this trajectory.csv of `gridmerge slam` instead of mapping."
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """SLAM accuracy as the Freiburg benchmark measures it (Kümmerle et al. 2009).
+
+    For every relation, the error of the estimated relative pose between its
+    two scans against the true one: the mean ± standard deviation of the
+    absolute translational (m) and rotational (°) errors, and of their squares.
+    """
+    import numpy as np
+
+    from mapping.carmen import read_relations, relation_errors
+
+    rel = read_relations(relations)
+    if trajectory is None:
+        _, result = map_recorded_log(log, mapper, range_max)
+        t_s, poses, stats = result.t_s, result.poses, result.stats
+    else:
+        t_s, poses, stats = *_read_trajectory(trajectory), {"trajectory": str(trajectory)}
+    trans, rot = relation_errors(t_s, poses, rel)
+    rot_deg = np.degrees(rot)
+    figures = {
+        "relations": len(trans),
+        "translation_m": {"mean": float(trans.mean()), "std": float(trans.std())},
+        "rotation_deg": {"mean": float(rot_deg.mean()), "std": float(rot_deg.std())},
+        "translation_sq_m2": {"mean": float((trans**2).mean()), "std": float((trans**2).std())},
+        "rotation_sq_deg2": {"mean": float((rot_deg**2).mean()), "std": float((rot_deg**2).std())},
+    }
+    out = {"log": str(log), "relations_file": str(relations), "mapper": mapper, **figures, "mapping": stats}
+    if json_out:
+        emit_json(out)
+        return
+    t, r = figures["translation_m"], figures["rotation_deg"]
+    t2, r2 = figures["translation_sq_m2"], figures["rotation_sq_deg2"]
+    typer.echo(f"{len(trans)} relations; {mapper if trajectory is None else trajectory}")
+    typer.echo(
+        f"  translation  {t['mean']:.4f} ± {t['std']:.4f} m     squared {t2['mean']:.5f} ± {t2['std']:.5f} m²"
+    )
+    typer.echo(
+        f"  rotation     {r['mean']:.3f} ± {r['std']:.3f} °     squared {r2['mean']:.3f} ± {r2['std']:.3f} °²"
+    )
+
+
+def _read_trajectory(path: Path):
+    """``timestamp,x,y,yaw`` rows of a ``gridmerge slam`` trajectory."""
+    import numpy as np
+
+    from mapping import MapFormatError
+
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise MapFormatError(f"not a timestamp,x,y,yaw trajectory ({exc})", path=path) from None
+    if data.shape[1] != 4 or not np.all(np.isfinite(data)):
+        raise MapFormatError(f"a trajectory needs 4 finite columns, got {data.shape[1]}", path=path)
+    return data[:, 0], data[:, 1:]

@@ -12,6 +12,10 @@ from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
 from mapping import ConfigError, GridmergeError, check_writable_dir
 from sim import LaserConfig, SimConfig, make_world, run_simulation, world_ids, write_run
 from sim.explore import CONTROLLERS
+from sim.mappers import MAPPERS
+
+#: The mapper of `gridmerge simulate`: SLAM, as real robots map (the library's default stays odometry-v0).
+SIMULATE_MAPPER = "graph-v0"
 
 
 def parse_noise(text: str) -> tuple[float, ...]:
@@ -58,6 +62,14 @@ def simulate(
         float, typer.Option("--range-max", help="Laser range, metres.")
     ] = LaserConfig.range_max_m,
     rate: Annotated[float, typer.Option("--rate", help="Laser scans per second.")] = LaserConfig.rate_hz,
+    mapper: Annotated[
+        str,
+        typer.Option(
+            "--mapper",
+            help=f"How each robot maps: {', '.join(MAPPERS)}; one for all robots, or one per robot "
+            "(graph-v0,odometry-v0).",
+        ),
+    ] = SIMULATE_MAPPER,
     controller: Annotated[
         str, typer.Option("--controller", help=" or ".join(sorted(CONTROLLERS)) + ".")
     ] = SimConfig.controller,
@@ -79,6 +91,9 @@ def simulate(
     levels = parse_noise(noise)
     if len(levels) not in (1, robots):
         raise ConfigError(f"--noise has {len(levels)} levels for {robots} robots; give one, or one per robot")
+    mappers = tuple(m.strip() for m in mapper.split(","))
+    if len(mappers) not in (1, robots):
+        raise ConfigError(f"--mapper has {len(mappers)} ids for {robots} robots; give one, or one per robot")
     laser = LaserConfig(beams=beams, range_max_m=range_max, rate_hz=rate)
     cfg = SimConfig(
         world=world,
@@ -90,6 +105,7 @@ def simulate(
         resolution_m=resolution,
         laser=laser,
         controller=controller,
+        mapper=mappers,
         stop_coverage=None if stop_coverage >= 1 else stop_coverage,
         image_resolution_m=image_resolution,
     )
@@ -108,7 +124,12 @@ def simulate(
         "run": str(run_path),
         "world": result.world.id,
         "robots": [
-            {"name": r.name, "noise_level": r.noise_level, "known_cells": int(r.map.known.sum())}
+            {
+                "name": r.name,
+                "noise_level": r.noise_level,
+                "known_cells": int(r.map.known.sum()),
+                "mapping": r.mapping,
+            }
             for r in result.robots
         ],
         "sim_time_s": result.sim_time_s,

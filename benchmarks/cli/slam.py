@@ -1,0 +1,78 @@
+"""``gridmerge slam``: map a recorded laser log with the simulator's mappers (the SLAM of real robots)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
+from sim.mappers import MAPPERS
+
+#: Readings beyond this are no return: the Freiburg logs' SICK LMS is not trusted further
+#: (Intel's longest reading is 26.4 m; its no-return value is 81.83 m).
+LOG_RANGE_MAX_M = 30.0
+DEFAULT_LOG_MAPPER = "graph-v0"
+
+LogArg = Annotated[
+    Path, typer.Argument(help="A CARMEN log (.clf, or .clf.bz2): FLASER or ROBOTLASER1 lines.")
+]
+MapperOpt = Annotated[str, typer.Option("--mapper", help=f"{' | '.join(MAPPERS)}.")]
+RangeOpt = Annotated[
+    float,
+    typer.Option("--range-max", min=0.5, max=100.0, help="Readings beyond this (m) count as no return."),
+]
+
+
+def map_recorded_log(log_path: Path, mapper: str, range_max_m: float):
+    """Read a log and run a mapper over it, with a progress bar; returns the log and the mapping."""
+    from mapping.carmen import read_carmen
+    from sim.mappers import check_mapper, map_log
+
+    check_mapper(mapper)
+    log = read_carmen(log_path)
+    with progress_bar(f"{mapper} on {len(log)} scans", len(log)) as advance:
+        return log, map_log(log, mapper, range_max_m=range_max_m, progress=advance)
+
+
+@app.command()
+def slam(
+    log: LogArg,
+    out: Annotated[Path, typer.Option("--out", help="Folder for map.{pgm,yaml} and trajectory.csv.")],
+    mapper: MapperOpt = DEFAULT_LOG_MAPPER,
+    range_max: RangeOpt = LOG_RANGE_MAX_M,
+    json_out: JsonOpt = False,
+) -> None:
+    """Map a recorded laser log with the same mapper as the simulator.
+
+    Writes OUT/map.pgm and OUT/map.yaml, and OUT/trajectory.csv (timestamp,x,y,yaw:
+    one row per laser scan of the log, in the map frame, which starts at the
+    first odometry pose; a scan that was not a keyframe gets the pose the front
+    end estimated for it).
+    """
+    from mapping import atomic_write_bytes, check_writable_dir, crop_unknown, write_map
+
+    out = check_writable_dir(out)
+    recorded, result = map_recorded_log(log, mapper, range_max)
+    map_path = out / "map.yaml"
+    write_map(crop_unknown(result.grid, margin_cells=4), map_path)
+    rows = ["timestamp,x,y,yaw"] + [
+        f"{t:.6f},{p[0]:.6f},{p[1]:.6f},{p[2]:.6f}" for t, p in zip(result.t_s, result.poses, strict=True)
+    ]
+    traj_path = out / "trajectory.csv"
+    atomic_write_bytes(traj_path, ("\n".join(rows) + "\n").encode())
+    summary = {"log": str(log), "scans": len(recorded), "map": str(map_path), "trajectory": str(traj_path)}
+    summary.update(result.stats)
+    if json_out:
+        emit_json(summary)
+        return
+    typer.echo(
+        f"{log}: {len(recorded)} scans mapped with {mapper} -> {map_path}, {traj_path}"
+        + (
+            f" ({result.stats['keyframes']} keyframes, {result.stats['loop_closures']} loop closures, "
+            f"{result.stats['fallbacks']} odometry fallbacks)"
+            if "keyframes" in result.stats
+            else ""
+        )
+    )

@@ -1,0 +1,222 @@
+"""The SLAM: correlative search against its brute-force reference, recovery of known offsets of real
+(pymunk-cast) scans, the pose graph, the front end's input checks, and CARMEN logs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mapping import GridSpec, MapFormatError, MapValueError, OccupancyGrid, Pose2, integrate_scan
+from mapping.carmen import read_carmen, read_relations, relation_errors
+from mapping.pose_graph import Edge, optimise, relative
+from mapping.scan_match import LikelihoodField, correlative_search, correlative_search_reference, refine
+from mapping.slam import Slam, SlamConfig
+from sim import LaserConfig, build_space, cast_reference, make_world, sample_starts
+from tests.conftest import REPO
+
+REAL_LOGS = REPO.parent / "shared" / "real_logs"
+
+
+def _random_field(rng: np.random.Generator, n: int = 160) -> LikelihoodField:
+    occ = np.zeros((n, n), bool)
+    for _ in range(12):  # random wall segments
+        r, c = rng.integers(10, n - 10, 2)
+        if rng.random() < 0.5:
+            occ[r, c : c + rng.integers(10, 60)] = True
+        else:
+            occ[r : r + rng.integers(10, 60), c] = True
+    return LikelihoodField.from_occupied(occ, GridSpec((n, n), 0.05), 0.08)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_branch_and_bound_finds_the_reference_best_pose(seed):
+    rng = np.random.default_rng(seed)
+    field = _random_field(rng)
+    points = rng.uniform(-3.0, 3.0, (80, 2))
+    prior = Pose2(4.0 + rng.uniform(-0.5, 0.5), 4.0 + rng.uniform(-0.5, 0.5), rng.uniform(-math.pi, math.pi))
+    kw = dict(xy_window_m=0.4, turn_window_rad=math.radians(6), turn_step_rad=math.radians(1))
+    ref = correlative_search_reference(field, points, prior, **kw)
+    for block in (1, 3, 4, 7):
+        fast = correlative_search(field, points, prior, block_cells=block, **kw)
+        assert fast.pose == ref.pose and fast.score == pytest.approx(ref.score)
+
+
+def test_points_off_the_field_score_zero_not_garbage():
+    field = _random_field(np.random.default_rng(1), 60)
+    far = np.array([[100.0, 100.0], [-50.0, 3.0]])
+    match = correlative_search(
+        field, far, Pose2(1.0, 1.0, 0.0), xy_window_m=0.2, turn_window_rad=0.05, turn_step_rad=0.01
+    )
+    assert match.score == 0.0
+
+
+@pytest.fixture(scope="module")
+def office_scans():
+    """The office world, and noise-free scans cast with pymunk's reference ray cast from a start pose."""
+    world = make_world("office-v0", 0)
+    laser = LaserConfig(beams=360, range_max_m=8.0)
+    start = sample_starts(world, 1, np.random.default_rng(3), robot_radius_m=0.15, resolution_m=0.05)[0]
+    space = build_space(world)
+    angles = laser.angles()
+    ranges = cast_reference(space, start, angles, laser)
+    return start, angles, ranges, laser
+
+
+@pytest.mark.parametrize(
+    "offset", [(0.3, 0.0, 0.0), (0.0, -0.25, 0.0), (0.0, 0.0, 10.0), (-0.2, 0.2, -7.0), (0.3, -0.3, 10.0)]
+)
+def test_the_matcher_recovers_known_offsets_of_real_scans(office_scans, offset):
+    start, angles, ranges, laser = office_scans
+    spec = GridSpec((400, 400), 0.05, Pose2(start.x - 10.0, start.y - 10.0, 0.0))
+    grid = integrate_scan(
+        OccupancyGrid.unknown(spec), ranges, angles, start, range_min_m=0.1, range_max_m=laser.range_max_m
+    )
+    field = LikelihoodField.from_occupied(grid.occupied, spec, 0.08)
+    hit = np.isfinite(ranges)
+    points = np.stack([ranges[hit] * np.cos(angles[hit]), ranges[hit] * np.sin(angles[hit])], -1)
+    dx, dy, dyaw = offset
+    prior = Pose2(start.x + dx, start.y + dy, start.yaw + math.radians(dyaw))
+    coarse = correlative_search(
+        field,
+        points,
+        prior,
+        xy_window_m=0.35,
+        turn_window_rad=math.radians(11),
+        turn_step_rad=math.radians(0.5),
+    )
+    found = refine(field, points, coarse.pose, iterations=10).pose
+    assert math.hypot(found.x - start.x, found.y - start.y) <= 0.02
+    assert abs(math.remainder(found.yaw - start.yaw, 2 * math.pi)) <= math.radians(0.3)
+
+
+def _loop(n: int, rng: np.random.Generator, noise: tuple[float, float, float]):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    true = np.stack(
+        [5 * np.cos(t), 5 * np.sin(t), np.remainder(t + np.pi / 2 + np.pi, 2 * np.pi) - np.pi], -1
+    )
+    edges, est = [], [true[0]]
+    for k in range(1, n):
+        rel = relative(true[k - 1], true[k]) + rng.normal(0, noise)
+        edges.append(Edge(k - 1, k, Pose2(*rel), 0.01, 0.005))
+        p = est[-1]
+        c, s = math.cos(p[2]), math.sin(p[2])
+        est.append(np.array([p[0] + c * rel[0] - s * rel[1], p[1] + s * rel[0] + c * rel[1], p[2] + rel[2]]))
+    return true, np.array(est), edges
+
+
+def test_a_loop_closure_pulls_the_chain_back_and_a_wrong_one_is_outweighed():
+    true, est, edges = _loop(300, np.random.default_rng(0), (0.01, 0.01, 0.004))
+    close = Edge(299, 0, Pose2(*relative(true[299], true[0])), 0.02, 0.01, robust=True)
+    err = lambda p: float(np.hypot(*(p[:, :2] - true[:, :2]).T).max())  # noqa: E731
+    closed = optimise(est, [*edges, close])
+    assert err(closed) < 0.5 * err(est)
+    assert np.array_equal(closed[0], est[0])  # the first pose holds the frame
+    wrong = Edge(299, 100, Pose2(3.0, 1.0, 0.5), 0.02, 0.01, robust=True)
+    both = optimise(est, [*edges, close, wrong])
+    assert err(both) == pytest.approx(err(closed), abs=0.05)
+    # Without the robust loss the same wrong closure wrecks the graph.
+    plain = optimise(est, [*edges, close, Edge(299, 100, Pose2(3.0, 1.0, 0.5), 0.02, 0.01)])
+    assert err(plain) > 2 * err(both)
+
+
+def test_the_front_end_takes_rep117_ranges_and_refuses_bad_input():
+    slam = Slam(SlamConfig(range_max_m=8.0))
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 5)
+    ranges = np.array([2.0, np.nan, np.inf, -np.inf, 9.0])  # a hit, no reading, no return, too close, beyond
+    assert slam.add_scan(0.0, ranges, angles, Pose2(1.0, 2.0, 0.3)) == Pose2(0.0, 0.0, 0.0)
+    assert slam.grid().occupied.sum() == 1
+    for bad, match in [
+        ((np.array([]), np.array([])), "at least one beam"),
+        ((np.ones(3), np.ones(4)), "one length"),
+        ((np.ones((2, 2)), np.ones((2, 2))), "1-D"),
+    ]:
+        with pytest.raises(MapValueError, match=match):
+            slam.add_scan(1.0, *bad, Pose2(0.0, 0.0, 0.0))
+    with pytest.raises(MapValueError, match="odometry pose must be finite"):
+        slam.add_scan(1.0, ranges, angles, Pose2(0.0, float("nan"), 0.0))
+    with pytest.raises(MapValueError, match="angles must be finite"):
+        slam.add_scan(1.0, ranges, np.array([0, 1, np.inf, 2, 3.0]), Pose2(0.0, 0.0, 0.0))
+
+
+def test_config_is_checked():
+    with pytest.raises(Exception, match="search_xy_m must be >= 0"):
+        SlamConfig(search_xy_m=-1.0)
+    with pytest.raises(Exception, match="loop_min_score must lie in"):
+        SlamConfig(loop_min_score=1.5)
+
+
+def test_malformed_log_lines_name_their_line(tmp_path):
+    good = "FLASER 3 1.0 2.0 81.83 0 0 0 0 0 0 1.5 host 1.5\n"
+    path = tmp_path / "a.clf"
+    path.write_text("# a comment\nPARAM robot_x 0\n" + good + "ODOM 0 0 0 0 0 0 1.6 host 1.6\n")
+    log = read_carmen(path)
+    assert len(log) == 1 and np.isinf(log.ranges[0, 2]) and log.angles[0] == -math.pi / 2
+    for line, match in [
+        ("FLASER 3 1.0 2.0 0 0 0 0 0 0 1.5 host 1.5\n", "line 2: FLASER with 3 ranges needs 14 fields"),
+        ("FLASER 3 1.0 x 3 0 0 0 0 0 0 1.5 host 1.5\n", "line 2: FLASER holds a value that is not a number"),
+        ("FLASER three 1 2 3\n", "line 2: FLASER lacks a whole number"),
+        ("ODOM 0 0 nan 0 0 0 1.6 host 1.6\n", "line 2: ODOM holds a value that is not finite"),
+    ]:
+        path.write_text(good + line)
+        with pytest.raises(MapFormatError, match=match):
+            read_carmen(path)
+    path.write_text("PARAM only\n")
+    with pytest.raises(MapFormatError, match="no FLASER or ROBOTLASER1"):
+        read_carmen(path)
+
+
+def test_relation_errors_are_zero_for_the_truth_and_name_missing_times():
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.1], [1.0, 1.0, 1.0]])
+    t = np.array([10.0, 11.0, 12.0])
+    from mapping.carmen import Relations
+
+    rel = Relations(np.array([10.0, 11.0]), np.array([11.0, 12.0]), relative(poses[:2], poses[1:]))
+    trans, rot = relation_errors(t, poses, rel)
+    assert np.allclose(trans, 0) and np.allclose(rot, 0)
+    shifted = poses + [0.0, 0.1, 0.0]  # a common shift changes no relative pose
+    assert np.allclose(relation_errors(t, shifted, rel)[0], 0)
+    with pytest.raises(MapFormatError, match="match no scan"):
+        relation_errors(t, poses, Relations(np.array([10.5]), np.array([11.0]), rel.delta[:1]))
+
+
+@pytest.fixture(scope="module")
+def intel():
+    path = REAL_LOGS / "intel.clf.bz2"
+    if not path.is_file():
+        pytest.skip(f"real logs not available at {REAL_LOGS}")
+    return read_carmen(path), read_relations(REAL_LOGS / "intel.relations")
+
+
+def test_the_intel_log_reads_as_its_readme_says(intel):
+    log, rel = intel
+    assert len(log) == 13_631 and log.ranges.shape == (13_631, 180)
+    assert len(rel.t1) == 2_984 and np.all(np.isin(rel.t1, log.t_s)) and np.all(np.isin(rel.t2, log.t_s))
+    # Odometry alone: the benchmark's published 7.4 m and 39 degrees.
+    trans, rot = relation_errors(log.t_s, log.odometry, rel)
+    assert trans.mean() == pytest.approx(7.4, abs=0.05) and np.degrees(rot).mean() == pytest.approx(
+        39.2, abs=0.1
+    )
+
+
+def test_slam_on_the_start_of_intel_beats_odometry(intel):
+    log, rel = intel
+    n = 1500
+    slam = Slam(SlamConfig(range_max_m=30.0))
+    for k in range(n):
+        slam.add_scan(log.t_s[k], log.ranges[k], log.angles, Pose2(*log.odometry[k]))
+    slam.finish()
+    t = np.array([s for s, _ in slam.scan_poses()])
+    poses = np.array([tuple(p) for _, p in slam.scan_poses()])
+    inside = (rel.t1 <= t[-1]) & (rel.t2 <= t[-1])
+    from mapping.carmen import Relations
+
+    sub = Relations(rel.t1[inside], rel.t2[inside], rel.delta[inside])
+    trans, rot = relation_errors(t, poses, sub)
+    odom_trans, odom_rot = relation_errors(log.t_s[:n], log.odometry[:n], sub)
+    assert inside.sum() > 100
+    # Measured (2026-12-16): 0.025 m and 0.63 degrees on these 166 relations, against odometry's
+    # 0.017 m and 1.33 degrees: this early, before the drift adds up, odometry's translation is good.
+    assert trans.mean() < 0.04
+    assert rot.mean() < 0.6 * odom_rot.mean()

@@ -1,0 +1,91 @@
+"""The mappers: ids, per-robot choice, same seed same bytes, the steppable simulation, what SLAM buys."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mapping import ConfigError, Pose2
+from sim import SimConfig, run_simulation
+from sim.mappers import MAPPERS, SlamWeakness
+from sim.run import Simulation
+
+SHORT = dict(world="office-v0", duration_s=12.0, resolution_m=0.1, noise_levels=0.3, seed=2)
+
+
+def test_mapper_ids_are_checked_and_given_per_robot():
+    assert set(MAPPERS) == {"odometry-v0", "scan-match-v0", "graph-v0"}
+    with pytest.raises(ConfigError, match="unknown mapper 'graph-v9'; did you mean 'graph-v0'"):
+        SimConfig(mapper="graph-v9")
+    with pytest.raises(ConfigError, match="3 mappers for 2 robots"):
+        SimConfig(robot_count=2, mapper=("graph-v0",) * 3)
+    cfg = SimConfig(robot_count=2, mapper=("graph-v0", "odometry-v0"))
+    assert (
+        cfg.mapper == ("graph-v0", "odometry-v0") and SimConfig(robot_count=3).mapper == ("odometry-v0",) * 3
+    )
+
+
+def test_weakness_grows_with_the_level():
+    lo, mid, hi = (SlamWeakness.from_level(v) for v in (0.0, 0.5, 1.0))
+    assert lo.search_xy_m > mid.search_xy_m > hi.search_xy_m
+    assert lo.search_turn_deg > mid.search_turn_deg > hi.search_turn_deg
+    assert lo.refine_iterations > mid.refine_iterations > hi.refine_iterations
+    assert lo.loop_min_score > mid.loop_min_score > hi.loop_min_score
+
+
+@pytest.mark.parametrize("mapper", sorted(MAPPERS))
+def test_same_seed_same_bytes_for_every_mapper(mapper):
+    a, b = (run_simulation(SimConfig(**SHORT, mapper=mapper)) for _ in range(2))
+    for ra, rb in zip(a.robots, b.robots, strict=True):
+        assert ra.map == rb.map and ra.trajectory.to_csv() == rb.trajectory.to_csv()
+        assert ra.mapping == rb.mapping and ra.mapper == mapper
+
+
+def test_a_mixed_team_maps_each_its_own_way():
+    res = run_simulation(SimConfig(**{**SHORT, "seed": 4}, mapper=("graph-v0", "odometry-v0")))
+    slam, odom = res.robots
+    assert (slam.mapper, odom.mapper) == ("graph-v0", "odometry-v0")
+    assert slam.mapping["keyframes"] > 10 and "keyframes" not in odom.mapping
+    assert np.array_equal(odom.trajectory.est, odom.trajectory.odom)
+    assert not np.array_equal(slam.trajectory.est, slam.trajectory.odom)
+
+
+def test_the_simulation_steps_as_run_simulation_runs():
+    cfg = SimConfig(**SHORT, mapper="scan-match-v0")
+    sim = Simulation(cfg)
+    with pytest.raises(RuntimeError, match="reset"):
+        sim.step()
+    sim.reset()
+    steps = 0
+    while not sim.step():
+        steps += 1
+    assert sim.step_count == steps + 1 and sim.t_s == pytest.approx(sim.step_count * 0.05)
+    stepped, ran = sim.result(), run_simulation(cfg)
+    assert [r.map for r in stepped.robots] == [r.map for r in ran.robots]
+    sim.reset()  # a reset starts over from the config's seeds
+    while not sim.step():
+        pass
+    assert [r.map for r in sim.result().robots] == [r.map for r in ran.robots]
+
+
+def _final_errors(mapper: str, seed: int) -> tuple[float, float]:
+    """Final position (m) and heading (rad) error of a robot at level 0.3 after a run that revisits places."""
+    cfg = SimConfig(
+        world="office-v0", robot_count=1, noise_levels=0.3, seed=seed, duration_s=120.0, mapper=mapper
+    )
+    r = run_simulation(cfg).robots[0]
+    est = r.map_to_world.compose(Pose2(*r.trajectory.est[-1]))
+    true = r.trajectory.true[-1]
+    return math.hypot(est.x - true[0], est.y - true[1]), abs(math.remainder(est.yaw - true[2], 2 * math.pi))
+
+
+@pytest.mark.slow
+def test_loop_closure_earns_its_keep():
+    seeds = range(5)
+    errs = {m: [_final_errors(m, s) for s in seeds] for m in ("odometry-v0", "scan-match-v0", "graph-v0")}
+    wins = lambda a, b, i: sum(x[i] < y[i] for x, y in zip(errs[a], errs[b], strict=True))  # noqa: E731
+    # On most seeds, in position and in heading: graph beats scan matching, which beats odometry.
+    assert wins("scan-match-v0", "odometry-v0", 0) >= 3 and wins("scan-match-v0", "odometry-v0", 1) >= 3
+    assert wins("graph-v0", "scan-match-v0", 0) >= 3 and wins("graph-v0", "scan-match-v0", 1) >= 3
