@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mapping import GridMismatchError, OccupancyGrid
+from mapping import GridMismatchError, OccupancyGrid, Pose2
 
 CLASSES = ("occupied", "free")
 
@@ -118,3 +118,59 @@ def balanced_accuracy(confusion) -> float:
     """
     c = np.asarray(confusion, np.float64)
     return float((np.diag(c) / np.maximum(c.sum(axis=1), 1)).mean())
+
+
+def rigid_fit_inlier_share(
+    grid_true: OccupancyGrid,
+    grid_test: OccupancyGrid,
+    pose: Pose2,
+    *,
+    xy_window_m: float = 1.5,
+    turn_window_deg: float = 10.0,
+    tolerance_cells: float = 2.0,
+) -> float:
+    """The share of ``grid_test``'s occupied cells within ``tolerance_cells`` of a true wall after the best
+    rigid fit of the whole map to the truth.
+
+    ``pose`` is the test map's frame in the truth's frame (the true transform);
+    the fit is searched within ``xy_window_m`` and ``turn_window_deg`` of it
+    (correlative search, then refinement, as the SLAM's matcher does). A map that
+    is bent, or made of pieces turned against each other, has no rigid fit
+    for all of its walls, which is what this measures and ψ does not.
+    """
+    from mapping.scan_match import LikelihoodField, correlative_search, refine
+
+    if grid_true.origin.yaw != 0.0:
+        raise GridMismatchError(
+            f"the true map's grid must be axis-aligned, got origin {tuple(grid_true.origin)}"
+        )
+    occ = np.argwhere(grid_test.occupied)
+    if not len(occ) or not grid_true.occupied.any():
+        return 0.0
+    points = grid_test.cell_to_world(occ + 0.5)  # (N, 2) in the test map's frame
+    res = grid_true.resolution_m
+    field = LikelihoodField.from_occupied(grid_true.occupied, grid_true.spec, tolerance_cells * res)
+    sample = points[:: max(1, len(points) // 800)]
+    best = correlative_search(
+        field,
+        sample,
+        pose,
+        xy_window_m=xy_window_m,
+        turn_window_rad=np.radians(turn_window_deg),
+        turn_step_rad=np.radians(0.5),
+        block_cells=8,
+    )
+    fit = refine(field, sample, best.pose, iterations=10).pose
+    c, s = np.cos(fit.yaw), np.sin(fit.yaw)
+    placed = np.stack(
+        [fit.x + c * points[:, 0] - s * points[:, 1], fit.y + s * points[:, 0] + c * points[:, 1]], -1
+    )
+    dist_cells = cv2.distanceTransform(
+        (~grid_true.occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+    )
+    rc = np.floor(grid_true.world_to_cell(placed)).astype(np.int64)
+    h, w = grid_true.shape
+    inside = (rc[:, 0] >= 0) & (rc[:, 1] >= 0) & (rc[:, 0] < h) & (rc[:, 1] < w)
+    near = np.zeros(len(points), bool)
+    near[inside] = dist_cells[rc[inside, 0], rc[inside, 1]] <= tolerance_cells
+    return float(near.mean())
