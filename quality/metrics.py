@@ -161,6 +161,9 @@ def rigid_fit_inlier_share(
         block_cells=8,
     )
     fit = refine(field, sample, best.pose, iterations=10).pose
+    d = pose.inverse().compose(fit)
+    if np.hypot(d.x, d.y) > xy_window_m * np.sqrt(2) + res or abs(d.yaw) > np.radians(turn_window_deg) + 0.01:
+        fit = best.pose  # the refinement walked out of the window: keep the best pose inside it
     c, s = np.cos(fit.yaw), np.sin(fit.yaw)
     placed = np.stack(
         [fit.x + c * points[:, 0] - s * points[:, 1], fit.y + s * points[:, 0] + c * points[:, 1]], -1
