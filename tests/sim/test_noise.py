@@ -138,6 +138,8 @@ def test_spurious_returns_are_uniform_before_the_wall():
     r = ScanNoise(NoiseProfile(spurious_prob=1.0), rng, 0.5, 8.0).corrupt(np.full(20000, 4.5))
     assert r.min() >= 0.5 and r.max() < 4.5
     assert abs(np.mean(r) - 2.5) < 0.05  # uniform on [0.5, 4.5]
+    near = ScanNoise(NoiseProfile(spurious_prob=1.0), rng, 0.5, 8.0).corrupt(np.full(20000, 0.9))
+    assert near.min() >= 0.5 and near.max() < 0.9  # a wall closer than 1 m: still before it
     beyond = ScanNoise(NoiseProfile(spurious_prob=1.0), rng, 0.5, 8.0).corrupt(np.full(20000, np.inf))
     assert beyond.max() < 8.0 and abs(np.mean(beyond) - 4.25) < 0.1  # no wall: up to max range
 
@@ -247,6 +249,11 @@ def test_pose_jumps_come_at_the_rate_and_move_by_the_sigmas():
             turns.append(wrap_angle(odo.est.yaw - before.yaw))
     assert odo.jumps == len(turns) and 0.045 < len(turns) / 20000 < 0.055  # rate * dt = 0.05
     assert 0.18 < np.std(moves) < 0.22 and 0.09 < np.std(turns) < 0.11
+    # Zero-mean, and x, y and yaw are drawn independently.
+    dx, dy = np.array(moves[0::2]), np.array(moves[1::2])
+    assert abs(np.mean(moves)) < 0.03 and abs(np.mean(turns)) < 0.015
+    corr = np.corrcoef([dx, dy, np.array(turns)])
+    assert np.abs(corr[np.triu_indices(3, 1)]).max() < 0.15
     none = Odometry(NoiseProfile(jump_sigma_m=1.0), np.random.default_rng(7), Pose2(0.0, 0.0, 0.0))
     assert not any(none.maybe_jump(10.0) for _ in range(100)) and none.jumps == 0
 
