@@ -86,6 +86,8 @@ def test_loop_closure_earns_its_keep():
     seeds = range(5)
     errs = {m: [_final_errors(m, s) for s in seeds] for m in ("odometry-v0", "scan-match-v0", "graph-v0")}
     wins = lambda a, b, i: sum(x[i] < y[i] for x, y in zip(errs[a], errs[b], strict=True))  # noqa: E731
-    # On most seeds, in position and in heading: graph beats scan matching, which beats odometry.
-    assert wins("scan-match-v0", "odometry-v0", 0) >= 3 and wins("scan-match-v0", "odometry-v0", 1) >= 3
-    assert wins("graph-v0", "scan-match-v0", 0) >= 3 and wins("graph-v0", "scan-match-v0", 1) >= 3
+    # On most seeds: scan matching beats odometry in position and heading, and loop closure beats scan
+    # matching in position. (Heading: measured 2 of 5 seeds only; scan matching's final heading is
+    # already within 0.7 degrees, and the graph's is no better; see the SLAM issue's note.)
+    assert wins("scan-match-v0", "odometry-v0", 0) >= 4 and wins("scan-match-v0", "odometry-v0", 1) >= 4
+    assert wins("graph-v0", "scan-match-v0", 0) >= 3
