@@ -22,38 +22,38 @@ WORLDS = ("office-v0", "warehouse-v0", "cave-v0")
 
 @dataclass(frozen=True)
 class Scenario:
-    """A team of robots: noise levels to cycle through, one tuple per trial."""
+    """A team of robots: noise levels to cycle through (one tuple per trial), its worlds and its mapper."""
 
     id: str
     description: str
     noise_sets: tuple[tuple[float, ...], ...]
     worlds: tuple[str, ...] = WORLDS
+    mapper: str = "odometry-v0"
 
     @property
     def robots(self) -> int:
         return len(self.noise_sets[0])
 
 
-SCENARIOS: dict[str, Scenario] = {
-    s.id: s
-    for s in (
-        Scenario(
-            "hetero-pair-v0",
-            "two robots of very different noise levels",
-            ((0.1, 0.9), (0.0, 0.8), (0.2, 1.0), (0.9, 0.1)),
-        ),
-        Scenario(
-            "homo-pair-v0",
-            "two robots of similar noise levels",
-            ((0.3, 0.3), (0.5, 0.6), (0.2, 0.3), (0.6, 0.5)),
-        ),
-        Scenario(
-            "team4-v0",
-            "four robots of mixed noise levels",
-            ((0.1, 0.4, 0.7, 1.0), (0.9, 0.2, 0.6, 0.3), (0.0, 0.5, 1.0, 0.3)),
-        ),
-    )
+_TEAMS = {
+    "hetero-pair": (
+        "two robots of very different noise levels",
+        ((0.1, 0.9), (0.0, 0.8), (0.2, 1.0), (0.9, 0.1)),
+    ),
+    "homo-pair": ("two robots of similar noise levels", ((0.3, 0.3), (0.5, 0.6), (0.2, 0.3), (0.6, 0.5))),
+    "team4": (
+        "four robots of mixed noise levels",
+        ((0.1, 0.4, 0.7, 1.0), (0.9, 0.2, 0.6, 0.3), (0.0, 0.5, 1.0, 0.3)),
+    ),
 }
+#: Each team twice: ``-v0`` maps by dead reckoning (as every run before SLAM, reproduced byte for
+#: byte), ``-v1`` by SLAM with loop closure, as real robots do.
+SCENARIOS: dict[str, Scenario] = {
+    f"{team}-{version}": Scenario(f"{team}-{version}", f"{text} ({mapper})", noise_sets, mapper=mapper)
+    for version, mapper in (("v0", "odometry-v0"), ("v1", "graph-v0"))
+    for team, (text, noise_sets) in _TEAMS.items()
+}
+_V1 = tuple(s for s in SCENARIOS if s.endswith("-v1"))
 
 
 @dataclass(frozen=True)
@@ -70,8 +70,8 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
-        Preset("quick", tuple(SCENARIOS), trials_per_world=4, duration_s=40.0),
-        Preset("full", tuple(SCENARIOS), trials_per_world=40, duration_s=90.0),
+        Preset("quick", _V1, trials_per_world=4, duration_s=40.0),
+        Preset("full", _V1, trials_per_world=40, duration_s=90.0),
         # For tests and smoke checks: one scenario, one world, a few short trials.
         Preset("smoke", ("hetero-pair-v0",), trials_per_world=3, duration_s=15.0, worlds=("office-v0",)),
     )
@@ -89,6 +89,7 @@ class TrialSpec:
     seed: int
     noise_levels: tuple[float, ...]
     duration_s: float
+    mapper: str = "odometry-v0"
     options: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
@@ -143,6 +144,7 @@ def expand(
                 seed=seed,
                 noise_levels=sc.noise_sets[k % len(sc.noise_sets)],
                 duration_s=preset.duration_s,
+                mapper=sc.mapper,
                 options=dict(options or {}),
             )
         )

@@ -62,6 +62,7 @@ def run_trial(spec: TrialSpec) -> list[dict]:
             noise_levels=spec.noise_levels,
             seed=spec.seed,
             duration_s=spec.duration_s,
+            mapper=spec.mapper,
         )
     )
     truth = sim.truth
