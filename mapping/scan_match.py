@@ -151,11 +151,12 @@ def correlative_search(
     xy_window_m: float,
     turn_window_rad: float,
     turn_step_rad: float,
-    block_cells: int = 4,
+    block_cells: int | None = None,
 ) -> Match:
     """The best turn and whole-cell shift in the windows, by branch and bound (same result as the reference).
 
-    Shifts are grouped in ``block_cells`` x ``block_cells`` blocks. A block's
+    Shifts are grouped in ``block_cells`` x ``block_cells`` blocks (by default a
+    quarter of the window's side, at least 4: measured fastest on office scans). A block's
     bound scores the points on a field whose cells hold the maximum over the
     block's shifts, so it is never below any shift in it. Blocks are opened
     best bound first, a batch at a time, until no unopened bound can beat
@@ -163,7 +164,7 @@ def correlative_search(
     """
     res = field.spec.resolution_m
     k = int(math.floor(xy_window_m / res + 1e-9))
-    f = max(1, int(block_cells))
+    f = max(1, int(block_cells)) if block_cells is not None else max(4, (2 * k + 1) // 4)
     turns = _turns(turn_window_rad, turn_step_rad)
     rc, padded = _lattice(field, points, prior, turns, k + f)
     n_side = 2 * k + 1

@@ -1,9 +1,11 @@
-"""Simulation speed: the real-time factor for 2, 4 and 8 robots (360 beams at 10 Hz, office-v0).
+"""Simulation speed: the real-time factor per mapper for 2, 4 and 8 robots (360 beams at 10 Hz, office-v0).
 
-``python -m benchmarks.perf.sim --json``. Each run simulates ``--duration``
-seconds with noise level 0.5 and no coverage stop; the real-time factor is
-simulated seconds over wall seconds (best of ``--repeat``). The baseline is
-real time itself, so ``ratio`` is the 2-robot real-time factor.
+``python -m benchmarks.perf.sim --json [--mapper ID …]``. Each run simulates
+``--duration`` seconds with noise level 0.5 and no coverage stop; the
+real-time factor is simulated seconds over wall seconds (best of
+``--repeat``). Every mapper is timed in the same run; ``ratio`` is the
+2-robot real-time factor of the last mapper, ``vs_odometry`` each mapper's
+factor over ``odometry-v0``'s.
 """
 
 from __future__ import annotations
@@ -18,26 +20,38 @@ def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
     p.add_argument("--robots", default="2,4,8", help="robot counts, comma-separated")
+    p.add_argument("--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v0)")
     args = p.parse_args()
     laser = LaserConfig(beams=360, rate_hz=10.0)
-    rows = {}
-    for n in (int(v) for v in args.robots.split(",")):
-        cfg = SimConfig(
-            world="office-v0",
-            robot_count=n,
-            noise_levels=0.5,
-            seed=0,
-            duration_s=args.duration,
-            laser=laser,
-            stop_coverage=None,
-        )
-        best = float("inf")
-        for _ in range(max(1, args.repeat)):
-            t0 = time.perf_counter()
-            res = run_simulation(cfg)
-            best = min(best, time.perf_counter() - t0)
-        rows[str(n)] = {"wall_s": best, "sim_s": res.sim_time_s, "real_time_factor": res.sim_time_s / best}
-    first = next(iter(rows.values()))
+    mappers = args.mapper or ["odometry-v0", "graph-v0"]
+    rows: dict[str, dict] = {m: {} for m in mappers}
+    for mapper in mappers:
+        for n in (int(v) for v in args.robots.split(",")):
+            cfg = SimConfig(
+                world="office-v0",
+                robot_count=n,
+                noise_levels=0.5,
+                seed=0,
+                duration_s=args.duration,
+                laser=laser,
+                stop_coverage=None,
+                mapper=mapper,
+            )
+            best = float("inf")
+            for _ in range(max(1, args.repeat)):
+                t0 = time.perf_counter()
+                res = run_simulation(cfg)
+                best = min(best, time.perf_counter() - t0)
+            rows[mapper][str(n)] = {
+                "wall_s": best,
+                "sim_s": res.sim_time_s,
+                "real_time_factor": res.sim_time_s / best,
+            }
+    if "odometry-v0" in rows:
+        for by_n in rows.values():
+            for n, row in by_n.items():
+                row["vs_odometry"] = row["real_time_factor"] / rows["odometry-v0"][n]["real_time_factor"]
+    first = next(iter(rows[mappers[-1]].values()))
     report(
         {
             "benchmark": "sim",
@@ -45,9 +59,9 @@ def main() -> None:
             "beams": laser.beams,
             "rate_hz": laser.rate_hz,
             "baseline": "real time",
-            "robots": rows,
+            "mappers": rows,
             "ratio": first["real_time_factor"],
-            "target_ratio": 50,
+            "target_ratio": 30,
         },
         as_json=args.json,
     )

@@ -1,0 +1,70 @@
+"""Correlative scan matching: branch and bound against the brute-force search of the same window.
+
+``python -m benchmarks.perf.scan_match --json``. A scan of the office world
+(360 beams, cast with the raster laser from a start pose, thinned to 120 points as
+the SLAM does) is searched for about a prior 0.25 m and 6° off, in the SLAM's
+level-0 window (±0.3 m, ±8° at 0.5°) and in the loop-closure window (±1 m, ±12° at 1°), on the
+likelihood field of the map made from that scan. Both searches must return the same pose.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from benchmarks.perf.common import best_time_s, parser, report
+from mapping import GridSpec, OccupancyGrid, Pose2, integrate_scan
+from mapping.scan_match import LikelihoodField, correlative_search, correlative_search_reference
+from sim import LaserConfig, RasterCaster, make_world, sample_starts
+
+
+def main() -> None:
+    args = parser(__doc__.splitlines()[0]).parse_args()
+    world = make_world("office-v0", 0)
+    laser = LaserConfig(beams=360, range_max_m=8.0)
+    spec = world.grid_spec(0.05)
+    caster = RasterCaster(world.rasterize(spec, grow_cells=0.0), spec, laser)
+    start = sample_starts(world, 1, np.random.default_rng(0), robot_radius_m=0.15, resolution_m=0.05)[0]
+    angles = laser.angles()
+    ranges = caster.cast_many([start], angles[None, :], None)[0]
+    local = GridSpec((400, 400), 0.05, Pose2(start.x - 10.0, start.y - 10.0, 0.0))
+    grid = integrate_scan(
+        OccupancyGrid.unknown(local), ranges, angles, start, range_min_m=0.1, range_max_m=8.0
+    )
+    field = LikelihoodField.from_occupied(grid.occupied, local, 0.08)
+    hit = np.flatnonzero(np.isfinite(ranges) & (ranges < 8.0))
+    hit = hit[np.linspace(0, len(hit) - 1, 120).round().astype(int)]
+    points = np.stack([ranges[hit] * np.cos(angles[hit]), ranges[hit] * np.sin(angles[hit])], -1)
+    prior = Pose2(start.x + 0.2, start.y - 0.15, start.yaw + math.radians(6))
+    windows = {
+        "front_end": dict(xy_window_m=0.3, turn_window_rad=math.radians(8), turn_step_rad=math.radians(0.5)),
+        "loop_closure": dict(
+            xy_window_m=1.0, turn_window_rad=math.radians(12), turn_step_rad=math.radians(1)
+        ),
+    }
+    rows = {}
+    for name, w in windows.items():
+        fast = correlative_search(field, points, prior, **w)
+        ref = correlative_search_reference(field, points, prior, **w)
+        assert fast.pose == ref.pose, (name, fast, ref)
+        t_ref = best_time_s(
+            lambda w=w: correlative_search_reference(field, points, prior, **w), repeat=args.repeat
+        )
+        t_fast = best_time_s(lambda w=w: correlative_search(field, points, prior, **w), repeat=args.repeat)
+        rows[name] = {"baseline_s": t_ref, "fast_s": t_fast, "ratio": t_ref / t_fast, "same_pose": True}
+    report(
+        {
+            "benchmark": "scan_match",
+            "points": len(points),
+            "baseline": "correlative_search_reference (every pose of the window)",
+            "windows": rows,
+            "ratio": min(r["ratio"] for r in rows.values()),
+            "target_ratio": 10,
+        },
+        as_json=args.json,
+    )
+
+
+if __name__ == "__main__":
+    main()
