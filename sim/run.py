@@ -169,6 +169,8 @@ class RobotResult:
     pose_jumps: int = 0
     mapper: str = DEFAULT_MAPPER
     mapping: dict = field(default_factory=dict)
+    #: ``(C, 4)``: each loop closure's two keyframe positions (x_i, y_i, x_j, y_j), map frame.
+    loop_closures: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,8 +192,16 @@ class SimObserver(Protocol):
     ) -> None: ...
 
     def scan(
-        self, t_s: float, k: int, true_pose: Pose2, est_pose: Pose2, ranges: np.ndarray, angles: np.ndarray
-    ) -> None: ...
+        self,
+        t_s: float,
+        k: int,
+        true_pose: Pose2,
+        est_pose: Pose2,
+        odom_pose: Pose2,
+        ranges: np.ndarray,
+        angles: np.ndarray,
+    ) -> None:
+        """A scan: the true pose (world), the mapper's estimate and the odometry pose (map frame)."""
 
     def map(self, t_s: float, k: int, grid: OccupancyGrid, map_to_world: Pose2) -> None: ...
 
@@ -401,7 +411,7 @@ class Simulation:
             r.v, r.w = self._ctrls[k].command(t, est, mapper.logodds, mapper.spec, ranges, angles)
             self._traj[k].append((t, *pose, *est, *odom))
             if observer is not None:
-                observer.scan(t, k, pose, est, ranges, angles)
+                observer.scan(t, k, pose, est, odom, ranges, angles)
         if observer is not None and t >= self._next_record - 1e-9:
             self._next_record += RECORD_PERIOD_S
             for k, mapper in enumerate(self.mappers):
@@ -435,6 +445,7 @@ class Simulation:
                     pose_jumps=self._odoms[k].jumps,
                     mapper=mapper.id,
                     mapping=mapping_stats(mapper, trajectory, self.starts[k]),
+                    loop_closures=closure_segments(mapper),
                 )
             )
         coverage = self._coverage()
@@ -479,6 +490,16 @@ def mapping_stats(mapper: Mapper, trajectory: Trajectory, map_to_world: Pose2) -
         wrong += math.hypot(d.x, d.y) > WRONG_CLOSURE_M or abs(d.yaw) > WRONG_CLOSURE_RAD
     out["wrong_loop_closures"] = int(wrong)
     return out
+
+
+def closure_segments(mapper: Mapper) -> np.ndarray:
+    """Each loop closure as the positions of its two keyframes ``(C, 4)``, in the robot's map frame."""
+    if not isinstance(mapper, SlamMapper):
+        return np.zeros((0, 4))
+    kf = mapper.slam.keyframes
+    return np.array([(*kf[c.i].pose[:2], *kf[c.j].pose[:2]) for c in mapper.slam.loop_closures]).reshape(
+        -1, 4
+    )
 
 
 def run_simulation(

@@ -23,7 +23,10 @@ Entity paths::
     robots/<name>/pose/est       the estimated position, mapped to the world with the true transform
     robots/<name>/scan           the scan's end points in the world (from the true pose)
     robots/<name>/path/true      the true path so far (a line strip)
-    robots/<name>/path/est       the estimated path so far
+    robots/<name>/path/est       the estimated path so far (the mapper's: SLAM or odometry)
+    robots/<name>/pose/odom      the odometry position, mapped to the world with the true transform
+    robots/<name>/path/odom      the odometry path so far
+    robots/<name>/loop_closures  each accepted loop closure, a segment between its two keyframes
     <anything>/...               what other commands log with the same helpers (merge/..., bench/...)
 
 Timelines: ``sim_time`` (a duration, simulation seconds) for simulations;
@@ -45,6 +48,7 @@ from mapping.io import grid_to_pixels
 
 SIM_TIMELINE = "sim_time"
 ROBOT_COLOURS = [(230, 60, 50), (40, 120, 230), (40, 170, 70), (230, 160, 20), (150, 70, 200), (20, 180, 180)]
+ODOM_COLOUR = (150, 150, 150)
 
 
 def _view(xy: np.ndarray) -> np.ndarray:
@@ -191,12 +195,14 @@ class SimRecorder:
         self.starts: list[Pose2] = []
         self._paths: list[list[tuple[float, float]]] = []
         self._est: list[list[tuple[float, float]]] = []
+        self._odom: list[list[tuple[float, float]]] = []
         self._count: list[int] = []
 
     def start(self, world, truth: OccupancyGrid, names, starts) -> None:
         self.names, self.starts = list(names), list(starts)
         self._paths = [[] for _ in names]
         self._est = [[] for _ in names]
+        self._odom = [[] for _ in names]
         self._count = [0 for _ in names]
         segs = [np.array([[x0, y0], [x1, y1]]) for x0, y0, x1, y1 in world.segments]
         segs += [np.concatenate([p, p[:1]]) for p in world.polygons]
@@ -206,10 +212,12 @@ class SimRecorder:
     def _colour(self, k: int):
         return ROBOT_COLOURS[k % len(ROBOT_COLOURS)]
 
-    def scan(self, t_s, k, true_pose: Pose2, est_pose: Pose2, ranges, angles) -> None:
+    def scan(self, t_s, k, true_pose: Pose2, est_pose: Pose2, odom_pose: Pose2, ranges, angles) -> None:
         est_w = self.starts[k].compose(est_pose)
+        odom_w = self.starts[k].compose(odom_pose)
         self._paths[k].append((true_pose.x, true_pose.y))
         self._est[k].append((est_w.x, est_w.y))
+        self._odom[k].append((odom_w.x, odom_w.y))
         self._count[k] += 1
         if (self._count[k] - 1) % self.scan_every:
             return
@@ -224,6 +232,9 @@ class SimRecorder:
         self.r.log_points(
             f"robots/{name}/pose/est", np.array([[est_w.x, est_w.y]]), color=(0, 0, 0), radius_m=0.08
         )
+        self.r.log_points(
+            f"robots/{name}/pose/odom", np.array([[odom_w.x, odom_w.y]]), color=ODOM_COLOUR, radius_m=0.06
+        )
         ok = np.isfinite(ranges)
         th = angles[ok] + true_pose.yaw
         pts = np.stack([true_pose.x + ranges[ok] * np.cos(th), true_pose.y + ranges[ok] * np.sin(th)], -1)
@@ -236,6 +247,9 @@ class SimRecorder:
         if self._paths[k]:
             self.r.log_path(f"robots/{name}/path/true", np.array(self._paths[k]), color=self._colour(k))
             self.r.log_path(f"robots/{name}/path/est", np.array(self._est[k]), color=(0, 0, 0), radius_m=0.02)
+            self.r.log_path(
+                f"robots/{name}/path/odom", np.array(self._odom[k]), color=ODOM_COLOUR, radius_m=0.02
+            )
 
     def finish(self, result) -> None:
         self.r.set_time(result.sim_time_s)
@@ -247,6 +261,18 @@ class SimRecorder:
                 )
                 self.r.log_path(
                     f"robots/{rob.name}/path/est", np.array(self._est[k]), color=(0, 0, 0), radius_m=0.02
+                )
+            if len(rob.loop_closures):
+                ends = rob.loop_closures.reshape(-1, 2, 2)
+                xy = np.array(
+                    [[rob.map_to_world.compose(Pose2(x, y, 0.0))[:2] for x, y in seg] for seg in ends]
+                )
+                self.r.log_segments(
+                    f"robots/{rob.name}/loop_closures",
+                    list(xy),
+                    color=(230, 0, 230),
+                    radius_m=0.03,
+                    static=False,
                 )
 
 
