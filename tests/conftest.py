@@ -31,3 +31,13 @@ def load_real(path: Path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MapWarning)
         return read_map(path)
+
+
+def run_cli(argv, capsys) -> tuple[int, str, str]:
+    """Run ``gridmerge ARGV`` in this process: its exit code, stdout and stderr."""
+    from benchmarks.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return exc.value.code or 0, out.out, out.err

@@ -11,22 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.cli import main
 from benchmarks.perf.psi import psi_scipy
 from mapping import OccupancyGrid, write_map
 from mapping.io import encode_pgm
-from tests.conftest import load_real
-
-
-def run(argv, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    out = capsys.readouterr()
-    return exc.value.code or 0, out.out, out.err
+from tests.conftest import load_real, run_cli
 
 
 def run_ok(argv, capsys):
-    code, out, err = run(argv, capsys)
+    code, out, err = run_cli(argv, capsys)
     assert code == 0, err
     return out
 
@@ -111,7 +103,7 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, capsys):
     )
     path = tmp_path / name if data is None else _write(tmp_path, name, data)
     argv = ["info", str(path)] + (["--resolution", "0.05"] if name.endswith(".pgm") else [])
-    code, out, err = run(argv, capsys)
+    code, out, err = run_cli(argv, capsys)
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and match in lines[0] and name.split(".")[0] in lines[0], err
@@ -119,12 +111,12 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, capsys):
 
 
 def test_map_over_cell_limit(real_maps_dir, capsys):
-    code, _, err = run(["info", str(real_maps_dir / NAV2), "--max-cells", "1000"], capsys)
+    code, _, err = run_cli(["info", str(real_maps_dir / NAV2), "--max-cells", "1000"], capsys)
     assert code == 2 and "over the limit of 1,000" in err
 
 
 def test_image_without_yaml_needs_resolution(real_maps_dir, capsys):
-    code, _, err = run(["info", str(real_maps_dir / "willow_garage" / "willow-full.pgm")], capsys)
+    code, _, err = run_cli(["info", str(real_maps_dir / "willow_garage" / "willow-full.pgm")], capsys)
     assert code == 2 and "--resolution" in err
     info = json.loads(
         run_ok(

@@ -10,22 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.cli import main
 from mapping import OccupancyGrid, write_map
+from tests.conftest import run_cli
 
 RERUN = Path(sys.executable).parent / "rerun"
 
 
-def run(argv, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    out = capsys.readouterr()
-    return exc.value.code or 0, out.out, out.err
-
-
 def test_simulate_writes_the_run_and_a_recording(tmp_path, capsys):
     out, rrd = tmp_path / "run", tmp_path / "rec" / "run.rrd"
-    code, stdout, err = run(
+    code, stdout, err = run_cli(
         [
             "simulate",
             "--world",
@@ -122,7 +115,7 @@ def _err_line(err: str) -> str:
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, needle):
-    code, _, err = run(["simulate", "--out", str(tmp_path / "o"), "--duration", "1", *args], capsys)
+    code, _, err = run_cli(["simulate", "--out", str(tmp_path / "o"), "--duration", "1", *args], capsys)
     assert code == 2
     assert needle in _err_line(err)
     assert not any((tmp_path / "o").glob("*.yaml")) if (tmp_path / "o").exists() else True
@@ -130,7 +123,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, needle):
 
 def test_world_image_without_walls(tmp_path, capsys):
     write_map(OccupancyGrid.from_trinary(np.zeros((30, 30)), 0.05), tmp_path / "blank.yaml")
-    code, _, err = run(
+    code, _, err = run_cli(
         ["simulate", "--world", str(tmp_path / "blank.yaml"), "--out", str(tmp_path / "o")], capsys
     )
     assert code == 2 and "no walls" in _err_line(err)
@@ -139,5 +132,5 @@ def test_world_image_without_walls(tmp_path, capsys):
 def test_unwritable_out_is_refused_before_simulating(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    code, _, err = run(["simulate", "--out", str(blocker / "sub"), "--duration", "3600"], capsys)
+    code, _, err = run_cli(["simulate", "--out", str(blocker / "sub"), "--duration", "3600"], capsys)
     assert code == 2 and "not writable" in _err_line(err)
