@@ -195,3 +195,21 @@ def test_reference_cells_are_int64_even_when_none():
     assert free.dtype == occ.dtype == np.int64 and free.size == 0 and occ.tolist() == [0]
     free, occ = trace_cells_reference(spec, (0.5, 0.5), np.array([[2.5, 0.5]]), np.array([False]))
     assert free.tolist() == [0, 1, 2] and occ.size == 0 and occ.dtype == np.int64
+
+
+@pytest.mark.parametrize(
+    "pose, angle",
+    [
+        (Pose2(3.5, 8.5, 0.0), np.pi / 2),  # far above, in the grid's columns
+        (Pose2(3.5, 6.5, 0.0), np.pi / 2),  # in the row just above the grid, looking away
+        (Pose2(6.5, 3.5, 0.0), 0.0),  # in the column just right of the grid, looking away
+    ],
+)
+def test_a_scan_beside_the_grid_changes_nothing(pose, angle):
+    g = OccupancyGrid.unknown(GridSpec((6, 6), 1.0))
+    out = integrate_scan(g, np.array([2.0]), np.array([angle]), pose, range_min_m=0.1, range_max_m=8.0)
+    assert out == g
+    free, occ = trace_cells(
+        g.spec, (pose.x, pose.y), *beam_endpoints(np.array([2.0]), np.array([angle]), pose, 0.1, 8.0)
+    )
+    assert free.size == 0 and occ.size == 0

@@ -129,3 +129,25 @@ def test_write_heatmap_is_the_picture_as_png(tmp_path, clean_and_noisy, model):
     p = write_heatmap(tmp_path / "h.PNG", g, r)
     back = cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(back, heatmap_rgb(g, r.region))
+
+
+def test_the_model_given_is_the_model_used(tmp_path, clean_and_noisy):
+    """A network whose output layer always says good (P = softmax(0, 4)[1]) scores every map the same,
+    whether it is passed loaded or as a checkpoint path; the shipped model does not."""
+    import torch
+
+    from quality.model import QualityModel, save_checkpoint
+    from quality.net import QualityNet
+
+    net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
+    with torch.no_grad():
+        net.out.weight.zero_()
+        net.out.bias.copy_(torch.tensor([0.0, 4.0]))
+    want = float(torch.softmax(torch.tensor([0.0, 4.0]), 0)[1])
+    g = clean_and_noisy[1]
+    path = save_checkpoint(tmp_path / "always_good.pt", net)
+    for model in (QualityModel(net), path, str(path)):
+        r = score(g, model=model)
+        assert r.score == pytest.approx(want, rel=1e-5)
+        np.testing.assert_allclose(r.fragment_good, want, rtol=1e-5)
+    assert score(g).score < want - 0.1

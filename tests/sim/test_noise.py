@@ -276,3 +276,60 @@ def test_dark_patches_are_found_where_the_beams_end_in_the_world():
     # Beams that were not swallowed still get their range noise.
     kept = north[~np.isnan(north)]
     assert 0.045 < np.std(south) < 0.055 and 0.04 < np.std(kept) < 0.06
+
+
+def one_step_noise(profile, true_step, seeds=3000):
+    """(rot1, trans, rot2) the odometry reports for one true step from the origin, for many seeds."""
+    out = []
+    for seed in range(seeds):
+        odo = Odometry(profile, np.random.default_rng(seed), Pose2(0.0, 0.0, 0.0))
+        e = odo.update(true_step)
+        rot1 = math.atan2(e.y, e.x)
+        out.append((rot1, math.hypot(e.x, e.y), wrap_angle(e.yaw - rot1)))
+    return np.array(out)
+
+
+def test_one_odometry_step_has_the_motion_models_noise():
+    """Probabilistic Robotics, Table 5.6: each part of (rot1, trans, rot2) gets its own zero-mean normal
+    with variance a1 rot^2 + a2 trans^2 (rotations) or a3 trans^2 + a4 (rot1^2 + rot2^2) (translation)."""
+    a1, a2, a3, a4 = 0.02, 0.01, 0.03, 0.005
+    step = Pose2(0.4, 0.1, 0.5)
+    rot1, trans = math.atan2(0.1, 0.4), math.hypot(0.4, 0.1)
+    rot2 = 0.5 - rot1
+    got = one_step_noise(NoiseProfile(odom_alpha1=a1, odom_alpha2=a2, odom_alpha3=a3, odom_alpha4=a4), step)
+    want_mean = np.array([rot1, trans, rot2])
+    want_std = np.sqrt(
+        [a1 * rot1**2 + a2 * trans**2, a3 * trans**2 + a4 * (rot1**2 + rot2**2), a1 * rot2**2 + a2 * trans**2]
+    )
+    err = got - want_mean
+    assert (np.abs(err.mean(axis=0)) < 4 * want_std / math.sqrt(len(got))).all()
+    np.testing.assert_allclose(err.std(axis=0), want_std, rtol=0.06)
+    corr = np.corrcoef(err.T)
+    assert np.abs(corr[np.triu_indices(3, 1)]).max() < 0.08  # three independent draws
+
+
+def test_turning_in_place_is_rotation_noise_only_whatever_the_heading():
+    """No translation: rot1 is 0, so the noise is a1 (turn)^2 on rot2 alone, at any heading."""
+
+    def yaw_err(start_yaw):
+        errs = []
+        for seed in range(400):
+            start = Pose2(1.0, 2.0, start_yaw)
+            odo = Odometry(NoiseProfile(odom_alpha1=0.01), np.random.default_rng(seed), start)
+            odo.update(Pose2(1.0, 2.0, start_yaw + 0.2))
+            errs.append(wrap_angle(odo.est.yaw - 0.2))
+            assert math.hypot(odo.est.x, odo.est.y) < 1e-12
+        return np.std(errs)
+
+    for yaw in (0.0, 1.2, -2.5):
+        assert yaw_err(yaw) == pytest.approx(math.sqrt(0.01) * 0.2, rel=0.12), yaw
+
+
+def test_sideways_motion_under_ninety_degrees_is_not_backing_up():
+    """A step 70 degrees off the heading keeps rot1 = 70 degrees (backing up only beyond 90): the rotation
+    noise is a1 (rot1^2 + rot2^2) with rot2 = -rot1."""
+    ang = math.radians(70.0)
+    got = one_step_noise(NoiseProfile(odom_alpha1=0.01), Pose2(0.3 * math.cos(ang), 0.3 * math.sin(ang), 0.0))
+    yaw_err = np.array([wrap_angle(r1 + r2) for r1, _, r2 in got])
+    assert np.std(yaw_err) == pytest.approx(math.sqrt(0.01 * 2 * ang**2), rel=0.06)
+    assert np.allclose(got[:, 1], 0.3, atol=1e-12)  # translation untouched (a3 = a4 = 0)
