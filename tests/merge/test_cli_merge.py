@@ -87,7 +87,13 @@ def test_estimate_on_a_simulated_pair_matches_the_true_transform(sim_pair, tmp_p
     estimate is refused rather than trusted.
     """
     d = tmp_path / "clean"
-    r = run("simulate", "--world", "office-v0", "--robots", "2", "--noise", "0.0", "--seed", "3", "--out", d)
+    # Dead-reckoning maps: at noise 0 they are exact, which is what this test of the estimator needs.
+    # (graph-v0's maps of the same run are refused today: inlier ratio 0.70, confidence 0; the
+    # alignment issue recalibrates the confidence on SLAM maps.)
+    r = run(
+        "simulate", "--world", "office-v0", "--robots", "2", "--noise", "0.0", "--seed", "3",
+        "--mapper", "odometry-v0", "--out", d,
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
     names = [d / "robot_0.yaml", d / "robot_1.yaml"]
     r = run("merge", *names, "--method", "max", "--estimate", "--out", tmp_path / "e.yaml", "--json")
@@ -200,6 +206,8 @@ def test_weighted_and_reject_beat_naive_and_max_on_very_different_pairs(tmp_path
             "0.1,0.9",
             "--seed",
             seed,
+            "--mapper",
+            "odometry-v0",  # the figures of docs/merge.md are on dead-reckoning maps
             "--out",
             d,
         )
