@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Mutation testing of the core modules with mutmut 3 (outside CI: the test suite never runs this).
 #
-#   scripts/mutation.sh [--worktree] [--max-children N] [MODULE.py ...]
+#   scripts/mutation.sh [--worktree] [--max-children N] [--tests "PATH ..."] [MODULE.py ...]
 #
 # It exports the committed tree (git HEAD; --worktree: the working tree instead, uncommitted edits
 # included) into a scratch copy ($MUTATION_WORK, default /tmp/mut-work, wiped first), writes the
@@ -10,7 +10,8 @@
 # Modules default to the seven core modules below; name some to mutate only those.
 #
 # Tests: tests/mapping, tests/quality, tests/merge and tests/sim with -m "not slow" (a subset of the
-# fast suite), less the tests that run gridmerge in a subprocess or through Ray workers: mutmut
+# fast suite; --tests "PATH ..." picks others, e.g. only the test files that mirror the modules),
+# less the tests that run gridmerge in a subprocess or through Ray workers: mutmut
 # credits a test to a mutated function only when the function runs in the test's own process, so
 # those tests could never be chosen to run against a mutant. The kill rate is thus a lower bound for
 # the whole fast suite. See docs/testing.md for the last measured scores.
@@ -22,12 +23,14 @@ REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 WORK=${MUTATION_WORK:-/tmp/mut-work}
 MAX_CHILDREN=2
 FROM=head
+TESTS=(tests/mapping tests/quality tests/merge tests/sim)
 MODULES=()
 while (($#)); do
     case $1 in
         --worktree) FROM=worktree ;;
         --max-children) MAX_CHILDREN=$2; shift ;;
-        -h | --help) sed -n '2,18p' "$0"; exit 0 ;;
+        --tests) read -r -a TESTS <<<"$2"; shift ;;
+        -h | --help) sed -n '2,19p' "$0"; exit 0 ;;
         *) MODULES+=("$1") ;;
     esac
     shift
@@ -66,7 +69,7 @@ fi
     echo "also_copy ="
     echo "    docs"
     echo "pytest_add_cli_args_test_selection ="
-    printf '    %s\n' tests/mapping tests/quality tests/merge tests/sim
+    printf '    %s\n' "${TESTS[@]}"
     echo "pytest_add_cli_args ="
     printf '    %s\n' -m "not slow" -p no:cacheprovider --hypothesis-seed=0 \
         --ignore=tests/merge/test_cli_merge.py --ignore=tests/quality/test_datasets.py \
