@@ -68,11 +68,11 @@ class SlamConfig:
     submap_keyframes: int = 20
     loop_every: int = 5
     loop_min_gap_keyframes: int = 40
-    loop_radius_m: float = 4.0
-    loop_search_xy_m: float = 1.0
-    loop_search_turn_rad: float = math.radians(12.0)
+    loop_radius_m: float = 6.0
+    loop_search_xy_m: float = 2.0
+    loop_search_turn_rad: float = math.radians(20.0)
     loop_turn_step_rad: float = math.radians(1.0)
-    loop_min_score: float = 0.55
+    loop_min_score: float = 0.65
     sigma_match_xy_m: float = 0.02
     sigma_match_yaw_rad: float = math.radians(0.5)
     sigma_odometry_xy_m: float = 0.1

@@ -53,8 +53,8 @@ class SlamWeakness:
         )
 
 
-#: The weaknesses at level 0 and at level 1.
-WEAKNESS_PRESETS = (SlamWeakness(0.3, 8.0, 10, 0.6), SlamWeakness(0.08, 2.0, 1, 0.3))
+#: The weaknesses at level 0 (:class:`mapping.slam.SlamConfig`'s defaults, chosen on the Intel log) and at 1.
+WEAKNESS_PRESETS = (SlamWeakness(0.2, 6.0, 10, 0.65), SlamWeakness(0.08, 2.0, 1, 0.3))
 
 
 class Mapper(Protocol):
