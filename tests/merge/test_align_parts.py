@@ -162,8 +162,14 @@ def test_check_confidence_refuses_below_the_threshold_only():
     ) as exc:
         check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.69, "sweep-v0", details), what="A and B")
     assert exc.value.exit_code == 3 and "inlier ratio 0.90" in str(exc.value)
-    with pytest.raises(AlignmentRefused, match=r"^alignment refused"):
+    with pytest.raises(AlignmentRefused) as exc:
         check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.95, "orb-v0"), 0.96)
+    assert str(exc.value) == (
+        "alignment refused: confidence 0.950 < 0.96 (orb-v0: inlier ratio 0.00, overlap share 0.00, "
+        "ambiguity 0.00); the maps may not overlap: give --transform instead"
+    )
+    with pytest.raises(AlignmentRefused, match=r"overlap share 0\.50, ambiguity 0\.10\); the maps may not"):
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.1, "sweep-v0", details))
     check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.5, "orb-v0"), 0.5)
 
 

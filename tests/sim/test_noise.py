@@ -333,3 +333,18 @@ def test_sideways_motion_under_ninety_degrees_is_not_backing_up():
     yaw_err = np.array([wrap_angle(r1 + r2) for r1, _, r2 in got])
     assert np.std(yaw_err) == pytest.approx(math.sqrt(0.01 * 2 * ang**2), rel=0.06)
     assert np.allclose(got[:, 1], 0.3, atol=1e-12)  # translation untouched (a3 = a4 = 0)
+
+
+def test_beams_without_a_return_stay_without_one_among_dark_patches():
+    """Dark patches are looked up for hits only; a no-return beam (inf) gets neither range noise nor NaN."""
+    field = SurfaceField((0.0, 0.0, 10.0, 10.0), np.random.default_rng(8))
+    field.values[:] = 0.0  # everything dark
+    n = 3000
+    ranges = np.where(np.arange(n) % 3 == 0, np.inf, 2.0)
+    p = NoiseProfile(dark_fraction=0.3, range_sigma_m=0.05, range_sigma_rel=0.01)
+    r = ScanNoise(p, np.random.default_rng(9), 0.1, 8.0, field).corrupt(
+        ranges, Pose2(5.0, 5.0, 0.3), np.zeros(n)
+    )
+    assert np.isinf(r[0::3]).all()
+    hits = np.delete(r, np.s_[0::3])
+    assert abs(np.isnan(hits).mean() - DARK_DROP_PROB) < 0.03 and np.isfinite(hits[~np.isnan(hits)]).all()
