@@ -24,6 +24,11 @@ import numpy as np
 
 from mapping.grid import GridSpec, Pose2
 
+#: The correlative search scores the field in these units (so its sums are exact integers).
+FIELD_UNITS = 1 << 16
+#: The field's distances are taken to this fraction of a cell.
+DISTANCE_STEPS = 16
+
 
 @dataclass(frozen=True, eq=False)
 class LikelihoodField:
@@ -43,14 +48,33 @@ class LikelihoodField:
 
     @classmethod
     def from_occupied(cls, occupied: np.ndarray, spec: GridSpec, sigma_m: float) -> LikelihoodField:
-        """The field of an occupied-cell mask: ``exp(-d² / 2σ²)``, ``d`` the distance to a wall."""
+        """The field of an occupied-cell mask: ``exp(-d² / 2σ²)``, ``d`` the distance to a wall.
+
+        The Gaussian is read from a table at 1/:data:`DISTANCE_STEPS` cell of distance,
+        made with Python's ``math.exp``: the same values everywhere, unlike a SIMD
+        exponential whose last bit can depend on where an array lies in memory.
+        """
         if not sigma_m > 0:
             raise ValueError(f"sigma_m must be > 0, got {sigma_m=}")
         if not occupied.any():
             return cls(np.zeros(spec.shape, np.float32), spec)
         d_cells = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        d_m = d_cells * np.float32(spec.resolution_m)
-        return cls(np.exp(-(d_m**2) / np.float32(2 * sigma_m**2)).astype(np.float32), spec)
+        step_m = spec.resolution_m / DISTANCE_STEPS
+        n = int(math.ceil(5 * sigma_m / step_m)) + 1  # beyond 5 sigma the field is 0 (< 4e-6)
+        table = np.array(
+            [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)] + [0.0], np.float32
+        )
+        q = np.minimum(np.rint(d_cells * DISTANCE_STEPS), n).astype(np.int32)
+        return cls(table[q], spec)
+
+    def counts(self) -> np.ndarray:
+        """The field in whole units of 1/:data:`FIELD_UNITS` (int32), for the correlative search.
+
+        Sums of whole numbers are exact in any order, so a search's scores, and so
+        its choices, are the same bytes on every machine and every run, whatever
+        the SIMD path or the memory alignment numpy's float sums take.
+        """
+        return np.rint(self.values * FIELD_UNITS).astype(np.int32)
 
     def cells(self, xy_m: np.ndarray) -> np.ndarray:
         """Continuous (row, col) coordinates of world points ``(..., 2)`` (cell centres at index + 0.5)."""
@@ -107,7 +131,7 @@ def _lattice(
     wy = prior.y + s * points[None, :, 0] + c * points[None, :, 1]
     pad = 2 * reach + 1
     rc = np.floor(field.cells(np.stack([wx, wy], axis=-1))).astype(np.int64) + pad  # (T, N, 2)
-    padded = np.pad(field.values, pad)
+    padded = np.pad(field.counts(), pad)
     h, w = padded.shape
     far = (rc[..., 0] < reach) | (rc[..., 1] < reach) | (rc[..., 0] >= h - reach) | (rc[..., 1] >= w - reach)
     rc[far] = reach
@@ -139,7 +163,7 @@ def correlative_search_reference(
     t, i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
     return Match(
         _pose(prior, float(turns[t]), int(shifts[i]), int(shifts[j]), res),
-        float(scores[t, i, j]) / len(points),
+        float(scores[t, i, j]) / (FIELD_UNITS * len(points)),
     )
 
 
@@ -171,8 +195,12 @@ def correlative_search(
     n_blocks = -(-n_side // f)
     # upper[r, c] = max of padded[r : r + f, c : c + f] (a forward window; cv2.dilate centres its kernel).
     upper = cv2.dilate(
-        padded, np.ones((f, f), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=0
-    )
+        padded.astype(np.float32),
+        np.ones((f, f), np.uint8),
+        anchor=(0, 0),
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    ).astype(np.int32)  # exact: whole numbers below 2**24
     starts = -k + f * np.arange(n_blocks)  # first shift of each block
     rows = rc[:, None, None, :, 0] + starts[None, :, None, None]
     cols = rc[:, None, None, :, 1] + starts[None, None, :, None]
@@ -201,7 +229,9 @@ def correlative_search(
             if top > best_score or cand < best_key:
                 best_score, best_key = float(top), cand
     t, i, j = np.unravel_index(best_key, (len(turns), n_side, n_side))
-    return Match(_pose(prior, float(turns[t]), int(i) - k, int(j) - k, res), best_score / len(points))
+    return Match(
+        _pose(prior, float(turns[t]), int(i) - k, int(j) - k, res), best_score / (FIELD_UNITS * len(points))
+    )
 
 
 def refine(field: LikelihoodField, points: np.ndarray, start: Pose2, *, iterations: int) -> Match:
@@ -214,7 +244,7 @@ def refine(field: LikelihoodField, points: np.ndarray, start: Pose2, *, iteratio
         )
         val, grad = field.sample(xy)
         d_theta = np.stack([-s * points[:, 0] - c * points[:, 1], c * points[:, 0] - s * points[:, 1]], -1)
-        return float(val.mean()), val, grad, d_theta
+        return math.fsum(val) / len(val), val, grad, d_theta  # fsum: exact, so the same on every machine
 
     best = start
     best_score, val, grad, d_theta = score_at(start)

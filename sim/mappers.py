@@ -54,7 +54,7 @@ class SlamWeakness:
 
 
 #: The weaknesses at level 0 (:class:`mapping.slam.SlamConfig`'s defaults, chosen on the Intel log) and at 1.
-WEAKNESS_PRESETS = (SlamWeakness(0.2, 6.0, 10, 0.65), SlamWeakness(0.08, 2.0, 1, 0.3))
+WEAKNESS_PRESETS = (SlamWeakness(0.2, 6.0, 10, 0.65), SlamWeakness(0.08, 2.0, 1, 0.45))
 
 
 class Mapper(Protocol):
