@@ -228,7 +228,9 @@ def test_boundary_params_are_accepted():
 def test_a_very_sharp_softmax_is_a_hard_choice_without_overflow():
     """k = 1000: exp(k q) overflows a float64 unless each cell is shifted by its own maximum."""
     lo = np.array([[[-2.0, -2.0]], [[-4.0, -4.0]], [[0.0, -3.0]]], np.float32)  # map 2 knows cell 1 only
-    q = np.array([[[0.9, 0.01]], [[0.8, 0.11]], [[0.95, 0.21]]])
+    q = np.array(
+        [[[0.9, 0.01]], [[0.8, 0.05]], [[0.95, 0.1]]]
+    )  # the cells' best differ by 0.8: exp(-800) = 0
     f = fuse_weighted(lo, lo != 0, q, RuleParams(sharpness=1000.0))
     assert np.isfinite(f.weights).all() and np.isfinite(f.logodds).all()
     np.testing.assert_allclose(f.weights[:, 0, 0], [1.0, 0.0, 0.0], atol=1e-12)  # map 2 is unknown there
