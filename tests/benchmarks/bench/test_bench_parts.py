@@ -16,8 +16,8 @@ from mapping import ConfigError
 
 
 def test_unknown_ids_list_the_valid_ones():
-    with pytest.raises(ConfigError, match="did you mean 'hetero-pair-v0'.*homo-pair-v0"):
-        get_scenario("hetero-pair-v1")
+    with pytest.raises(ConfigError, match="did you mean 'hetero-pair-v1'.*homo-pair-v0"):
+        get_scenario("hetero-pair-v2")
     with pytest.raises(ConfigError, match="quick"):
         get_preset("quik")
 
@@ -29,6 +29,10 @@ def test_expansion_is_deterministic_and_uses_evaluation_seeds():
     assert len({s.key for s in a}) == len(a) == 3 * 3 * get_preset("quick").trials_per_world
     assert all(s.world_seed >= EVAL_SEED_MIN and s.seed >= EVAL_SEED_MIN for s in a)
     assert {s.world for s in a} == {"office-v0", "warehouse-v0", "cave-v0"}
+    # quick runs the SLAM scenarios; the -v0 ones keep dead reckoning.
+    assert {s.scenario for s in a} == {"hetero-pair-v1", "homo-pair-v1", "team4-v1"}
+    assert {s.mapper for s in a} == {"graph-v0"}
+    assert {s.mapper for s in expand(get_preset("smoke"), master_seed=3)} == {"odometry-v0"}
 
 
 def _square(x: int) -> int:
