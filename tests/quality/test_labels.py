@@ -23,6 +23,14 @@ def rooms(shape=(64, 72), pitch=12):
     return OccupancyGrid.from_trinary(data, 0.05)
 
 
+def speckled(truth, share, seed):
+    """``truth`` with a random ``share`` of its free cells turned occupied (speckle no shift explains)."""
+    rng = np.random.default_rng(seed)
+    data = truth.trinary().astype(int)
+    data[(rng.random(data.shape) < share) & (data == 0)] = 100
+    return OccupancyGrid.from_trinary(data, truth.resolution_m)
+
+
 def every_window(grid, cfg=None):
     """The first cells of every fragment of ``grid``, in row-major order, and the window grid's shape."""
     cfg = cfg or LabelConfig()
@@ -215,11 +223,8 @@ def test_positions_outside_the_grid_are_refused():
 
 def test_the_label_threshold_is_inclusive_and_moves_the_labels():
     """A speckled map: each fragment is good exactly when its ψ_loc is at most the threshold."""
-    rng = np.random.default_rng(4)
     t = rooms(pitch=20)
-    noisy = t.trinary().astype(int)
-    noisy[(rng.random(noisy.shape) < 0.03) & (noisy == 0)] = 100
-    g = OccupancyGrid.from_trinary(noisy, 0.05)
+    g = speckled(t, 0.03, seed=4)
     pos = np.array([[0, 0], [8, 16], [24, 24], [32, 40], [16, 8]])
     psi = local_psi(g, t, pos)
     assert len(set(psi.tolist())) == len(pos)  # distinct figures, so every cut below sorts them
@@ -234,14 +239,9 @@ def test_the_label_threshold_is_inclusive_and_moves_the_labels():
 
 
 def test_noisier_maps_have_higher_local_psi():
-    rng = np.random.default_rng(5)
     t = rooms(pitch=20)
     pos = every_window(t)[0][::37]
-    means = []
-    for p in (0.0, 0.02, 0.08):
-        noisy = t.trinary().astype(int)
-        noisy[(rng.random(noisy.shape) < p) & (noisy == 0)] = 100
-        means.append(float(local_psi(OccupancyGrid.from_trinary(noisy, 0.05), t, pos).mean()))
+    means = [float(local_psi(speckled(t, p, seed=5), t, pos).mean()) for p in (0.0, 0.02, 0.08)]
     assert means[0] == 0.0 < means[1] < means[2]
 
 
@@ -260,11 +260,8 @@ def test_truth_reach_limits_what_the_truth_is_asked():
 
 
 def test_true_region_quality_follows_the_labels_and_the_config():
-    rng = np.random.default_rng(6)
     t = rooms((96, 96), pitch=16)
-    noisy = t.trinary().astype(int)
-    noisy[(rng.random(noisy.shape) < 0.04) & (noisy == 0)] = 100
-    g = OccupancyGrid.from_trinary(noisy, 0.05)
+    g = speckled(t, 0.04, seed=6)
     region = true_region_quality(g, t)
     assert np.nanmean(region) < np.nanmean(true_region_quality(t, t)) == 1.0
     assert np.nanmin(region) < 1.0 and np.nanmax(region) <= 1.0
@@ -277,11 +274,8 @@ def test_true_region_quality_follows_the_labels_and_the_config():
 
 def test_true_region_quality_at_another_model_resolution():
     """At 0.1 m a 0.05 m map is judged on half as many cells: 32-cell fragments cover twice the span."""
-    rng = np.random.default_rng(7)
     t = rooms((128, 128), pitch=20)
-    noisy = t.trinary().astype(int)
-    noisy[(rng.random(noisy.shape) < 0.03) & (noisy == 0)] = 100
-    g = OccupancyGrid.from_trinary(noisy, 0.05)
+    g = speckled(t, 0.03, seed=7)
     fine, coarse = true_region_quality(g, t), true_region_quality(g, t, resolution_m=0.1)
     assert fine.shape == coarse.shape == g.shape
     assert not np.array_equal(np.isnan(fine), np.isnan(coarse)) or not np.allclose(
