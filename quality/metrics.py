@@ -54,10 +54,11 @@ def mean_class_distance(from_mask: np.ndarray, to_mask: np.ndarray) -> float:
 
 
 def _check_same_grid(a: OccupancyGrid, b: OccupancyGrid) -> None:
-    if a.shape != b.shape or not np.isclose(a.resolution_m, b.resolution_m):
+    same_origin = np.allclose(tuple(a.origin), tuple(b.origin), atol=1e-9)
+    if a.shape != b.shape or not np.isclose(a.resolution_m, b.resolution_m) or not same_origin:
         raise GridMismatchError(
-            f"maps must share one grid: {a.shape} at {a.resolution_m} m vs "
-            f"{b.shape} at {b.resolution_m} m (resample first)"
+            f"maps must share one grid: {a.shape} at {a.resolution_m} m, origin {tuple(a.origin)} vs "
+            f"{b.shape} at {b.resolution_m} m, origin {tuple(b.origin)} (resample first)"
         )
 
 

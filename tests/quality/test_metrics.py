@@ -105,3 +105,16 @@ def test_balanced_accuracy_is_the_mean_recall():
     assert balanced_accuracy([[3, 1], [2, 2]]) == pytest.approx((0.75 + 0.5) / 2)
     assert balanced_accuracy([[0, 0], [5, 5]]) == pytest.approx(0.25)  # a class without fragments counts 0
     assert balanced_accuracy(np.array([[2, 2], [1, 3]], np.int64)) == pytest.approx((0.5 + 0.75) / 2)
+
+
+def test_grids_with_other_origins_are_refused_not_compared_cell_by_cell():
+    # The same cells 5 m apart are different maps: ψ must not call them equal (it did: 0).
+    from mapping import GridMismatchError, OccupancyGrid, Pose2
+    from quality.metrics import picture_distance
+
+    cells = np.zeros((20, 20))
+    cells[5, :] = 100
+    a = OccupancyGrid.from_trinary(cells, 0.05)
+    b = OccupancyGrid.from_trinary(cells, 0.05, Pose2(5.0, 0.0, 0.0))
+    with pytest.raises(GridMismatchError, match=r"origin \(5.0, 0.0, 0.0\)"):
+        picture_distance(a, b)
