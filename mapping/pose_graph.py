@@ -16,8 +16,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.linalg
 
 from mapping.grid import Pose2
 
@@ -65,6 +63,9 @@ def optimise(
     poses: np.ndarray, edges: Sequence[Edge], *, iterations: int = 15, tol: float = 1e-6
 ) -> np.ndarray:
     """The poses ``(N, 3)`` that best fit the edges, starting from ``poses``; pose 0 stays where it is."""
+    import scipy.sparse  # 0.15 s to import: only once a graph is optimised
+    import scipy.sparse.linalg
+
     x = np.array(poses, np.float64, copy=True)
     n = len(x)
     if not edges or n < 2:
