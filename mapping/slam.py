@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.errors import ConfigError, MapValueError
-from mapping.grid import GridSpec, OccupancyGrid, Pose2
+from mapping.grid import OCCUPIED_THRESH, GridSpec, OccupancyGrid, Pose2
 from mapping.integrate import integrate_scan_into
 from mapping.pose_graph import Edge, optimise
 from mapping.scan_match import LikelihoodField, Match, correlative_search, refine
@@ -172,8 +172,7 @@ class Slam:
         self.loop_closures: list[LoopClosure] = []
         self.fallbacks = 0
         self._scans: list[_ScanRecord] = []
-        self._odom_to_map: Pose2 | None = None  # the first odometry pose: the map frame's origin
-        self._last_kf_odom: Pose2 | None = None
+        self._last_kf_odom: Pose2 | None = None  # None until the first scan, which fixes the map frame
         self._spec: GridSpec | None = None
         self._maps: dict[str, np.ndarray] = {}  # "all" keyframes; "old" submaps, for loop closure
         self._old_upto = 0  # keyframes [0, _old_upto) are in the old map
@@ -287,8 +286,8 @@ class Slam:
         ranges, angles = _check_scan(ranges, angles, odom)
         odom = Pose2(*map(float, odom))
         c = self.config
-        if self._odom_to_map is None:  # the first scan fixes the map frame
-            self._odom_to_map = self._last_kf_odom = odom
+        if self._last_kf_odom is None:  # the first scan fixes the map frame
+            self._last_kf_odom = odom
             self.keyframes.append(_Keyframe(t_s, _IDENTITY, ranges, angles, True))
             self._insert(self.keyframes[0])
             self._scans.append(_ScanRecord(t_s, 0, _IDENTITY))
@@ -390,10 +389,6 @@ class Slam:
         """Every scan's time and pose in the map frame, with the keyframes' poses as they are now."""
         return [(s.t_s, self.keyframes[s.keyframe].pose.compose(s.offset)) for s in self._scans]
 
-    def pose_in_odometry_frame(self, pose: Pose2) -> Pose2:
-        """A map-frame pose in the odometry frame (the map frame starts at the first odometry pose)."""
-        return (self._odom_to_map or _IDENTITY).compose(pose)
 
-
-#: Cells above this log-odds are walls for matching (ROS's occupied threshold, 0.65).
-_OCCUPIED_LOGODDS = float(np.log(0.65 / 0.35))
+#: Cells above this log-odds are walls for matching (ROS's occupied threshold).
+_OCCUPIED_LOGODDS = float(np.log(OCCUPIED_THRESH / (1 - OCCUPIED_THRESH)))
