@@ -25,13 +25,20 @@ RangeOpt = Annotated[
 ]
 
 
-def map_recorded_log(log_path: Path, mapper: str, range_max_m: float):
-    """Read a log and run a mapper over it, with a progress bar; returns the log and the mapping."""
+def map_recorded_log(log_path: Path, mapper: str, range_max_m: float, *, out: Path | None = None):
+    """Read a log and run a mapper over it, with a progress bar; returns the log and the mapping.
+
+    Everything that can be refused is refused before the mapping: the mapper id, the log,
+    and the output folder ``out`` (made only once the log has been read).
+    """
+    from mapping import check_writable_dir
     from mapping.carmen import read_carmen
     from sim.mappers import check_mapper, map_log
 
     check_mapper(mapper)
     log = read_carmen(log_path)
+    if out is not None:
+        check_writable_dir(out)
     with progress_bar(f"{mapper} on {len(log)} scans", len(log)) as advance:
         return log, map_log(log, mapper, range_max_m=range_max_m, progress=advance)
 
@@ -51,10 +58,9 @@ def slam(
     first odometry pose; a scan that was not a keyframe gets the pose the front
     end estimated for it).
     """
-    from mapping import atomic_write_bytes, check_writable_dir, crop_unknown, write_map
+    from mapping import atomic_write_bytes, crop_unknown, write_map
 
-    out = check_writable_dir(out)
-    recorded, result = map_recorded_log(log, mapper, range_max)
+    recorded, result = map_recorded_log(log, mapper, range_max, out=out)
     map_path = out / "map.yaml"
     write_map(crop_unknown(result.grid, margin_cells=4), map_path)
     rows = ["timestamp,x,y,yaw"] + [
