@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from mapping.errors import MapFormatError
+from mapping.pose_graph import relative
 
 #: FLASER has no maximum range field; in the Freiburg logs a reading of 81.83 m means no return.
 FLASER_NO_RETURN_M = 80.0
@@ -174,8 +175,6 @@ def relation_errors(
     ``poses[k]`` is the estimated pose at time ``t_s[k]``; every relation's
     times must be among them (to 1 µs), or it is a :class:`MapFormatError`.
     """
-    from mapping.pose_graph import relative
-
     order = np.argsort(t_s)
     ts = t_s[order]
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
@@ -149,8 +149,7 @@ class SlamMapper:
 def slam_config(laser: LaserConfig, resolution_m: float, level: float, *, loop_closure: bool) -> SlamConfig:
     """The SLAM settings of a simulated robot: its laser, its map resolution, its level's weaknesses."""
     w = SlamWeakness.from_level(level)
-    return replace(
-        SlamConfig(),
+    return SlamConfig(
         resolution_m=resolution_m,
         range_min_m=laser.range_min_m,
         range_max_m=laser.range_max_m,

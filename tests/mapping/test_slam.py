@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mapping import GridSpec, MapFormatError, MapValueError, OccupancyGrid, Pose2, integrate_scan
+from mapping import ConfigError, GridSpec, MapFormatError, MapValueError, OccupancyGrid, Pose2, integrate_scan
 from mapping.carmen import read_carmen, read_relations, relation_errors
 from mapping.pose_graph import Edge, optimise, relative
 from mapping.scan_match import LikelihoodField, correlative_search, correlative_search_reference, refine
@@ -141,9 +141,9 @@ def test_the_front_end_takes_rep117_ranges_and_refuses_bad_input():
 
 
 def test_config_is_checked():
-    with pytest.raises(Exception, match="search_xy_m must be >= 0"):
+    with pytest.raises(ConfigError, match="search_xy_m must be >= 0"):
         SlamConfig(search_xy_m=-1.0)
-    with pytest.raises(Exception, match="loop_min_score must lie in"):
+    with pytest.raises(ConfigError, match="loop_min_score must lie in"):
         SlamConfig(loop_min_score=1.5)
 
 
