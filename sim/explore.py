@@ -135,7 +135,7 @@ class FrontierExplorer(ReactiveMixin):
             start[rs, cs] = near
         else:
             return []
-        dist = _wavefront(start, trav)
+        dist = wavefront(start, trav)
         nbr_unknown = cv2.dilate(unknown.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         frontier = trav & nbr_unknown & (dist >= 0)
         if not frontier.any():
@@ -150,7 +150,7 @@ class FrontierExplorer(ReactiveMixin):
         cost = d - 2.0 * np.minimum(size, 10) + self.rng.uniform(0, 3.0, len(d))
         cost[d < 2] += 1e3  # the one under the robot tells nothing new
         gr, gc = rc[int(np.argmin(cost))]
-        cells = np.array(_backtrack(dist, int(gr), int(gc)), np.float64) + (ra, ca)
+        cells = np.array(backtrack(dist, int(gr), int(gc)), np.float64) + (ra, ca)
         pts = spec.cell_to_world((cells + 0.5) * f)
         return [(float(x), float(y)) for x, y in pts[::2]] + [(float(pts[-1][0]), float(pts[-1][1]))]
 
@@ -245,7 +245,7 @@ def _block_counts(mask: np.ndarray, f: int) -> np.ndarray:
     return out
 
 
-def _wavefront(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
+def wavefront(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
     """Breadth-first (8-neighbour) step counts from ``start`` over ``passable``; -1 where unreachable."""
     dist = np.full(start.shape, -1, np.int32)
     cur = (start & passable).astype(np.uint8)
@@ -260,7 +260,7 @@ def _wavefront(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
     return dist
 
 
-def _backtrack(dist: np.ndarray, r: int, c: int) -> list[tuple[int, int]]:
+def backtrack(dist: np.ndarray, r: int, c: int) -> list[tuple[int, int]]:
     """The path (start first) down the wavefront from (r, c)."""
     h, w = dist.shape
     cells = [(r, c)]

@@ -243,3 +243,31 @@ def cast_discs(
         ok = (a + h >= laser.range_min_m) & (enter < laser.range_max_m)
         np.minimum.at(out, (scan[ok], beam[ok]), enter[ok])
     return out
+
+
+def cast_segments(
+    origins_xy: np.ndarray, theta_rad: np.ndarray, segments: np.ndarray, laser: LaserConfig
+) -> np.ndarray:
+    """Ranges ``(S, B)`` to the nearest of ``segments`` ``(G, 4)`` (x0, y0, x1, y1) along each beam.
+
+    Scan ``s`` starts at ``origins_xy[s]`` and runs along world angles
+    ``theta_rad[s]``. Exact ray-segment intersections (the segments' thickness
+    is left out), vectorised over scans, beams and segments; ``inf`` where a beam
+    meets none between ``range_min_m`` and ``range_max_m``. The simulation casts
+    glass panes this way, to decide beam by beam whether the glass returns it.
+
+    >>> cast_segments(np.zeros((1, 2)), np.array([[0.0, np.pi / 2]]), np.array([[2.0, -1.0, 2.0, 1.0]]),
+    ...               LaserConfig()).tolist()
+    [[2.0, inf]]
+    """
+    o = np.asarray(origins_xy, np.float64).reshape(-1, 1, 1, 2)
+    seg = np.asarray(segments, np.float64).reshape(1, 1, -1, 4)
+    dx, dy = np.cos(theta_rad)[..., None], np.sin(theta_rad)[..., None]  # (S, B, 1)
+    ex, ey = seg[..., 2] - seg[..., 0], seg[..., 3] - seg[..., 1]  # (1, 1, G)
+    wx, wy = seg[..., 0] - o[..., 0], seg[..., 1] - o[..., 1]  # (S, 1, G)
+    denom = dx * ey - dy * ex  # cross(d, e); zero for beams parallel to the segment
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (wx * ey - wy * ex) / denom  # along the beam
+        u = (wx * dy - wy * dx) / denom  # along the segment, 0..1 on it
+    hit = (denom != 0) & (u >= 0) & (u <= 1) & (t >= laser.range_min_m) & (t < laser.range_max_m)
+    return np.where(hit, t, np.inf).min(axis=-1, initial=np.inf)

@@ -38,11 +38,12 @@ from mapping import (
     write_map,
 )
 from sim.explore import CONTROLLERS
-from sim.laser import LaserConfig, RasterCaster
+from sim.laser import LaserConfig, RasterCaster, cast_segments
 from sim.mappers import DEFAULT_MAPPER, MAPPERS, Mapper, SlamMapper, check_mapper, map_of
 from sim.noise import ODOM_PERIOD_S, NoiseProfile, Odometry, ScanNoise, SurfaceField, check_level
+from sim.people import Crowd
 from sim.truth import ground_truth, sample_starts
-from sim.worlds import World, make_world
+from sim.worlds import GLASS_RADIUS_M, World, make_world
 
 PHYSICS_DT_S = 0.05
 ROBOT_RADIUS_M = 0.15
@@ -237,12 +238,14 @@ class _Robot:
 
 
 def build_space(world: World) -> pymunk.Space:
-    """A pymunk space holding the world's static geometry (segments and polygons)."""
+    """A pymunk space holding the world's static geometry (segments, glass and polygons)."""
     space = pymunk.Space()
     sb = space.static_body
     shapes = []
     for (x0, y0, x1, y1), r in zip(world.segments, world.radii, strict=True):
         shapes.append(pymunk.Segment(sb, (x0, y0), (x1, y1), float(r)))
+    for x0, y0, x1, y1 in world.glass:
+        shapes.append(pymunk.Segment(sb, (x0, y0), (x1, y1), GLASS_RADIUS_M))
     for poly in world.polygons:
         pts = poly.astype(np.float32).reshape(-1, 1, 2)
         if cv2.isContourConvex(pts):
@@ -324,7 +327,7 @@ class Simulation:
         )
         self.truth = truth = ground_truth(world, cfg.resolution_m, starts_xy=[(p.x, p.y) for p in starts])
         cast_spec = world.grid_spec(CAST_RESOLUTION_M)
-        self._caster = RasterCaster(world.rasterize(cast_spec, grow_cells=0.0), cast_spec, laser)
+        self._caster = RasterCaster(world.rasterize(cast_spec, grow_cells=0.0, glass=False), cast_spec, laser)
         self._space = space = build_space(world)
         self.profiles = profiles = cfg.profiles()
         self._angles = laser.angles()
@@ -349,6 +352,21 @@ class Simulation:
                 Pose2(ox - m * cfg.resolution_m, oy - m * cfg.resolution_m, 0.0),
             )
             self.mappers.append(MAPPERS[cfg.mapper[k]](spec, laser, cfg.resolution_m, profiles[k].level))
+        # Spawned after the streams above, so that worlds without people or glass draw the same as ever.
+        people_ss, glass_ss = ss.spawn(2)
+        self.crowd = (
+            Crowd(
+                truth,
+                world.people,
+                world.people_speed_mps,
+                space,
+                np.random.default_rng(people_ss),
+                keep_clear_xy=[(p.x, p.y) for p in starts],
+            )
+            if world.people
+            else None
+        )
+        self._glass_rng = np.random.default_rng(glass_ss)
         if self.observer is not None:
             self.observer.start(world, truth, [r.name for r in self._robots], starts)
         self.n_steps = max(1, round(cfg.duration_s / PHYSICS_DT_S))
@@ -385,6 +403,8 @@ class Simulation:
                 if self.coverage >= cfg.stop_coverage:
                     self.done = True
                     return True
+        if self.crowd is not None:
+            self.crowd.steer(PHYSICS_DT_S, self._robot_discs())
         self._space.step(PHYSICS_DT_S)
         self.step_count += 1
         self._true_poses = [r.pose for r in self._robots]
@@ -395,13 +415,26 @@ class Simulation:
         self.done = self.step_count >= self.n_steps
         return self.done
 
+    def _robot_discs(self) -> np.ndarray:
+        return np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in self._true_poses]).reshape(-1, 3)
+
     def _scan_all(self, t: float) -> None:
-        """Every robot scans at once, in one cast (each sees the others as circles), maps and is commanded."""
-        angles, observer = self._angles, self.observer
+        """Every robot scans at once, in one cast (each sees the others and the people as circles,
+        and glass returns its share of the beams), maps and is commanded."""
+        angles, observer, world = self._angles, self.observer, self.world
         real = np.stack([sn.jitter(angles) for sn in self._scan_noise])
-        circles = np.array([(p.x, p.y, ROBOT_RADIUS_M) for p in self._true_poses])
-        others = self._others
-        scans = self._caster.cast_many(self._true_poses, real, circles[others] if others.size else None)
+        n = len(self._robots)
+        discs = self._robot_discs()[self._others] if self._others.size else np.zeros((n, 0, 3))
+        if self.crowd is not None:
+            people = self.crowd.circles()
+            discs = np.concatenate([discs, np.broadcast_to(people, (n, *people.shape))], axis=1)
+        scans = self._caster.cast_many(self._true_poses, real, discs if discs.shape[1] else None)
+        if len(world.glass):
+            origins = np.array([(p.x, p.y) for p in self._true_poses])
+            theta = real + np.array([[p.yaw] for p in self._true_poses])
+            glass = cast_segments(origins, theta, world.glass, self.cfg.laser)
+            returned = self._glass_rng.random(glass.shape) < world.glass_return_rate
+            scans = np.where(returned & (glass < scans), glass, scans)
         for k, r in enumerate(self._robots):
             pose = self._true_poses[k]
             odom = self._odoms[k].peek(pose)
@@ -531,6 +564,8 @@ def run_json(result: SimResult) -> dict:
             "id": result.world.id,
             "seed": cfg.world_seed if result.world.seed is not None else None,
             "source": result.world.source,
+            "people": result.world.people,
+            "glass_panes": len(result.world.glass),
         },
         "noise_levels": [r.noise_level for r in result.robots],
         "duration_s": cfg.duration_s,

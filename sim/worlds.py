@@ -1,17 +1,24 @@
-"""Static worlds: procedural generators behind versioned ids, map images, and YAML descriptions.
+"""Worlds: procedural generators behind versioned ids, map images, and YAML descriptions.
 
 A :class:`World` is plain geometry in world metres: wall segments (capsules of a
-given radius) and filled polygons (furniture, shelves, rock). It builds the
-static pymunk bodies and rasterises itself onto any grid, which gives the true
-map (:func:`sim.truth.ground_truth`) and the raster the fast laser casts
-against. Generators take a ``seed`` and nothing else, so a world id and a world
-seed name one layout, independently of the robots' seed.
+given radius), filled polygons (furniture, shelves, rock) and glass panes, plus
+how many people walk in it and how fast. It builds the static pymunk bodies and
+rasterises itself onto any grid, which gives the true map
+(:func:`sim.truth.ground_truth`, glass occupied) and the raster the fast laser
+casts against (glass left out: the simulation decides beam by beam whether glass
+returns it). Generators take a ``seed`` and nothing else, so a world id and a
+world seed name one layout, independently of the robots' seed; the people's
+walks are drawn from the run's seed (:mod:`sim.people`).
+
+The ``-v1`` worlds are the ``-v0`` layouts made lived-in, as real maps show them:
+table and chair legs, desks, racks with gaps, sofas, windows and glass walls, and
+people.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +44,14 @@ WALL_RADIUS_M = 0.05
 MAX_EXTENT_M = 500.0
 #: Resolution assumed for a bare image (PNG/PGM) given as a world without a YAML.
 DEFAULT_IMAGE_RESOLUTION_M = 0.05
+#: Half-thickness of a glass pane (metres).
+GLASS_RADIUS_M = 0.01
+#: The share of beams that meeting glass return from it; the others pass through.
+DEFAULT_GLASS_RETURN_RATE = 0.3
+#: Walking speed of the people (metres per second).
+DEFAULT_PEOPLE_SPEED_MPS = 0.8
+MAX_PEOPLE = 50
+MAX_PEOPLE_SPEED_MPS = 3.0
 
 
 class WorldError(ConfigError):
@@ -50,9 +65,12 @@ class World:
     Contract: ``segments`` is float64 ``(S, 4)`` rows ``x0, y0, x1, y1`` with a
     radius per row in ``radii`` (a wall is the capsule around the segment);
     ``polygons`` are filled, each a float64 ``(K, 2)`` ring (convex ones become
-    pymunk polygons, others a chain of segments); ``bounds`` is
-    ``(xmin, ymin, xmax, ymax)`` around all of it. ``interior_xy`` is a point
-    of the space robots live in; without it that is the largest enclosed region.
+    pymunk polygons, others a chain of segments); ``glass`` is float64 ``(G, 4)``
+    panes, solid to robots and to the truth, of which a laser beam meeting one
+    comes back with probability ``glass_return_rate`` and passes otherwise;
+    ``bounds`` is ``(xmin, ymin, xmax, ymax)`` around all of it. ``interior_xy``
+    is a point of the space robots live in; without it that is the largest
+    enclosed region. ``people`` walk at ``people_speed_mps`` (see :mod:`sim.people`).
     """
 
     id: str
@@ -63,17 +81,40 @@ class World:
     bounds: tuple[float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0))
     source: str = "procedural"
     interior_xy: tuple[float, float] | None = None
+    glass: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    glass_return_rate: float = DEFAULT_GLASS_RETURN_RATE
+    people: int = 0
+    people_speed_mps: float = DEFAULT_PEOPLE_SPEED_MPS
 
     def __post_init__(self) -> None:
         seg = np.asarray(self.segments, np.float64).reshape(-1, 4)
         rad = np.broadcast_to(np.asarray(self.radii, np.float64), (len(seg),)).copy()
         polys = tuple(np.asarray(p, np.float64).reshape(-1, 2) for p in self.polygons)
+        glass = np.asarray(self.glass, np.float64).reshape(-1, 4)
         for p in polys:
             if len(p) < 3:
                 raise WorldError(f"world {self.id!r}: a polygon needs at least 3 vertices, got {len(p)}")
         if len(seg) == 0 and not polys:
             raise WorldError(f"world {self.id!r} has no walls")
-        pts = [seg[:, :2], seg[:, 2:], *polys]
+        pane = np.hypot(glass[:, 2] - glass[:, 0], glass[:, 3] - glass[:, 1])
+        with np.errstate(invalid="ignore"):
+            short = np.flatnonzero(~(pane > 1e-6))
+        if short.size:
+            raise WorldError(
+                f"world {self.id!r}: glass[{short[0]}] {glass[short[0]].tolist()} has zero length"
+            )
+        rate = self.glass_return_rate
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 <= rate <= 1:
+            raise WorldError(f"world {self.id!r}: glass return_rate must be in [0, 1], got {rate!r}")
+        n = self.people
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 0 <= n <= MAX_PEOPLE:
+            raise WorldError(f"world {self.id!r}: people must be an integer in 0..{MAX_PEOPLE}, got {n!r}")
+        v = self.people_speed_mps
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v <= MAX_PEOPLE_SPEED_MPS:
+            raise WorldError(
+                f"world {self.id!r}: people speed_mps must be in (0, {MAX_PEOPLE_SPEED_MPS:g}], got {v!r}"
+            )
+        pts = [seg[:, :2], seg[:, 2:], glass[:, :2], glass[:, 2:], *polys]
         allpts = np.concatenate(pts) if pts else np.zeros((1, 2))
         if not (np.isfinite(allpts).all() and np.isfinite(rad).all()):
             raise WorldError(f"world {self.id!r} has non-finite coordinates")
@@ -84,11 +125,15 @@ class World:
                 f"world {self.id!r} spans {(hi - lo).max():,.0f} m, more than {MAX_EXTENT_M:,.0f} m: "
                 "are the coordinates in metres?"
             )
-        for a in (seg, rad):
+        for a in (seg, rad, glass):
             a.setflags(write=False)
         object.__setattr__(self, "segments", seg)
         object.__setattr__(self, "radii", rad)
         object.__setattr__(self, "polygons", polys)
+        object.__setattr__(self, "glass", glass)
+        object.__setattr__(self, "people", int(n))
+        object.__setattr__(self, "glass_return_rate", float(rate))
+        object.__setattr__(self, "people_speed_mps", float(v))
         object.__setattr__(self, "bounds", (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
 
     # -- grids ------------------------------------------------------------------------
@@ -101,19 +146,26 @@ class World:
         h = math.ceil((y1 - y0 + 2 * margin_m) / resolution_m - 1e-9)
         return GridSpec((max(1, h), max(1, w)), resolution_m, Pose2(x0 - margin_m, y0 - margin_m, 0.0))
 
-    def rasterize(self, spec: GridSpec, *, grow_cells: float = 0.5) -> np.ndarray:
+    def rasterize(self, spec: GridSpec, *, grow_cells: float = 0.5, glass: bool = True) -> np.ndarray:
         """Boolean ``(H, W)`` mask of the cells the geometry touches (ROS layout, row 0 at the bottom).
 
         A cell is occupied when its centre lies within ``radius + grow_cells *
         resolution`` of a segment (at least ``0.71 * resolution``, so that a wall
         at any angle is 4-connected and nothing leaks through it diagonally), or
         inside a polygon. The truth uses half a cell (every cell the wall
-        overlaps); the laser's raster uses none, so grazing beams do not stop early.
+        overlaps); the laser's raster uses none, so grazing beams do not stop early,
+        and leaves the glass out (``glass=False``).
         """
         h, w = spec.shape
         res = spec.resolution_m
         occ = np.zeros((h, w), bool)
-        for (x0, y0, x1, y1), r in zip(self.segments, self.radii, strict=True):
+        panes = self.glass if glass else np.zeros((0, 4))
+        walls = zip(
+            np.concatenate([self.segments, panes]),
+            np.concatenate([self.radii, np.full(len(panes), GLASS_RADIUS_M)]),
+            strict=True,
+        )
+        for (x0, y0, x1, y1), r in walls:
             reach = max(r + grow_cells * res, 0.71 * res)
             _stamp_capsule(occ, spec, (x0, y0), (x1, y1), reach)
         for poly in self.polygons:
@@ -181,22 +233,32 @@ class _Builder:
         self.segments: list[tuple[float, float, float, float]] = []
         self.radii: list[float] = []
         self.polygons: list[np.ndarray] = []
+        self.glass: list[tuple[float, float, float, float]] = []
         self.wall_radius_m = wall_radius_m
 
-    def wall(self, x0, y0, x1, y1, gaps=(), radius=None) -> None:
-        """A straight wall from (x0, y0) to (x1, y1) with openings ``gaps`` = [(t_from, t_to)] in metres."""
+    def wall(self, x0, y0, x1, y1, gaps=(), radius=None, windows=()) -> None:
+        """A straight wall from (x0, y0) to (x1, y1) with openings ``gaps`` = [(t_from, t_to)] in metres.
+
+        ``windows`` are openings too, glazed: each gets a glass pane.
+        """
         length = math.hypot(x1 - x0, y1 - y0)
         if length <= 0:
             return
         ux, uy = (x1 - x0) / length, (y1 - y0) / length
         t = 0.0
-        for g0, g1 in sorted(gaps):
+        for g0, g1 in sorted([*gaps, *windows]):
             g0, g1 = max(0.0, g0), min(length, g1)
             if g0 > t:
                 self._seg(x0 + ux * t, y0 + uy * t, x0 + ux * g0, y0 + uy * g0, radius)
             t = max(t, g1)
         if t < length:
             self._seg(x0 + ux * t, y0 + uy * t, x1, y1, radius)
+        for g0, g1 in windows:
+            self.pane(x0 + ux * g0, y0 + uy * g0, x0 + ux * g1, y0 + uy * g1)
+
+    def pane(self, x0, y0, x1, y1) -> None:
+        """A glass pane from (x0, y0) to (x1, y1)."""
+        self.glass.append((float(x0), float(y0), float(x1), float(y1)))
 
     def _seg(self, x0, y0, x1, y1, radius) -> None:
         self.segments.append((float(x0), float(y0), float(x1), float(y1)))
@@ -208,6 +270,32 @@ class _Builder:
         rot = np.array([[c, -s], [s, c]])
         self.polygons.append(corners @ rot.T + [cx, cy])
 
+    def legs(self, cx, cy, w, h, yaw=0.0, leg_m=0.05) -> None:
+        """A table or chair of ``w`` x ``h`` metres as a laser sees it: four square legs at its corners."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        for lx, ly in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            dx, dy = lx * (w - leg_m) / 2, ly * (h - leg_m) / 2
+            self.box(cx + c * dx - s * dy, cy + s * dx + c * dy, leg_m, leg_m, yaw)
+
+    def desk(self, cx, cy, w, h, yaw=0.0, panel_m=0.03) -> None:
+        """A desk: two side panels across its depth ``h``, open between them."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        for side in (-1, 1):
+            dx = side * (w - panel_m) / 2
+            self.box(cx + c * dx, cy + s * dx, panel_m, h, yaw)
+
+    def rack(self, cx, cy, w, h, stock: Sequence[tuple[float, float]] = (), post_m=0.08, bay_m=1.3) -> None:
+        """An upright storage rack of ``w`` x ``h`` metres (long side along y): posts every ``bay_m``
+        on both long sides, and goods (solid boxes) at the spans ``stock`` = [(y_from, y_to)], in
+        metres from the rack's lower end. The laser sees posts and goods, and through the gaps."""
+        n_bays = max(1, round(h / bay_m))
+        for k in range(n_bays + 1):
+            y = cy - h / 2 + post_m / 2 + k * (h - post_m) / n_bays
+            for side in (-1, 1):
+                self.box(cx + side * (w - post_m) / 2, y, post_m, post_m)
+        for y0, y1 in stock:
+            self.box(cx, cy - h / 2 + (y0 + y1) / 2, w - 2 * post_m, y1 - y0)
+
     def polygon(self, pts) -> None:
         self.polygons.append(np.asarray(pts, np.float64))
 
@@ -217,7 +305,8 @@ class _Builder:
         self.wall(x1, y1, x0, y1)
         self.wall(x0, y1, x0, y0)
 
-    def build(self, world_id: str, seed: int | None, source: str = "procedural") -> World:
+    def build(self, world_id: str, seed: int | None, source: str = "procedural", **extra) -> World:
+        """The world; ``extra``: the :class:`World` fields beyond the geometry (people, glass return)."""
         return World(
             world_id,
             seed,
@@ -225,6 +314,8 @@ class _Builder:
             np.array(self.radii),
             tuple(self.polygons),
             source=source,
+            glass=np.array(self.glass).reshape(-1, 4),
+            **extra,
         )
 
 
@@ -262,14 +353,21 @@ def _furnish(b: _Builder, rng: np.random.Generator, x0, y0, x1, y1, n_max=2, cle
 
 
 # -- generators -----------------------------------------------------------------------
-def _office_v0(seed: int) -> World:
-    """Rooms on both sides of a corridor, doors into it and sometimes between rooms, and furniture."""
-    rng = np.random.default_rng([0x0FF1CE, seed])
+Room = tuple[float, float, float, float]
+
+
+def _office_layout(
+    rng: np.random.Generator, b: _Builder, room: Callable[[Room], None], outer: Callable[[float, float], None]
+) -> None:
+    """Rooms on both sides of a corridor, doors into it and sometimes between rooms.
+
+    ``outer(W, H)`` draws the outer walls; ``room((x0, y0, x1, y1))`` is called
+    for every room, in the order the layout draws them (it may furnish it).
+    """
     W, H = float(rng.uniform(16.0, 22.0)), float(rng.uniform(11.0, 15.0))
     cw = float(rng.uniform(1.6, 2.2))
     cy = float(rng.uniform(0.4 * H, 0.6 * H))
-    b = _Builder()
-    b.rect_walls(0.0, 0.0, W, H)
+    outer(W, H)
     lo_y, hi_y = cy - cw / 2, cy + cw / 2
     for y_wall, (ry0, ry1) in ((lo_y, (0.0, lo_y)), (hi_y, (hi_y, H))):
         cuts = _split(rng, W, 3.0, 5.5)
@@ -277,7 +375,7 @@ def _office_v0(seed: int) -> World:
         for xa, xb in zip(cuts[:-1], cuts[1:], strict=True):
             d0, d1 = _door(rng, xb - xa)
             gaps.append((xa + d0, xa + d1))
-            _furnish(b, rng, xa, ry0, xb, ry1)
+            room((xa, ry0, xb, ry1))
         b.wall(0.0, y_wall, W, y_wall, gaps)
         for xa in cuts[1:-1]:
             # Room dividers; a third of them have a door between neighbouring rooms.
@@ -286,15 +384,153 @@ def _office_v0(seed: int) -> World:
     # A few pillars or plants in the corridor's wide end.
     if rng.random() < 0.5:
         b.box(float(rng.uniform(1.5, W - 1.5)), cy, 0.3, 0.3)
+
+
+def _office_v0(seed: int) -> World:
+    """Rooms on both sides of a corridor, doors into it and sometimes between rooms, and furniture."""
+    rng = np.random.default_rng([0x0FF1CE, seed])
+    b = _Builder()
+    _office_layout(rng, b, lambda r: _furnish(b, rng, *r), lambda W, H: b.rect_walls(0.0, 0.0, W, H))
     return b.build("office-v0", seed)
 
 
-def _warehouse_v0(seed: int) -> World:
-    """Shelf rows with aisles between them, cross aisles, and loose pallets."""
-    rng = np.random.default_rng([0x5E1F, seed])
-    W, H = float(rng.uniform(18.0, 26.0)), float(rng.uniform(13.0, 18.0))
+def _office_v1(seed: int) -> World:
+    """An office as it is lived in: windows, desks, meeting tables and chairs on legs, sofas,
+    cabinets, now and then a glass partition, and a few people walking."""
+    rng = np.random.default_rng([0x0FF1CE, 1, seed])
+    clutter = np.random.default_rng([0x0FF1CE, 2, seed])
     b = _Builder()
-    b.rect_walls(0.0, 0.0, W, H)
+    rooms: list[Room] = []
+    _office_layout(rng, b, rooms.append, lambda W, H: _windowed_walls(b, clutter, W, H, share=0.6))
+    for r in rooms:
+        _furnish_office(b, clutter, *r)
+    return b.build(
+        "office-v1",
+        seed,
+        people=int(clutter.integers(2, 5)),
+        people_speed_mps=float(clutter.uniform(0.6, 1.1)),
+    )
+
+
+def _windowed_walls(b: _Builder, rng: np.random.Generator, W: float, H: float, *, share: float) -> None:
+    """The outer walls of a ``W`` x ``H`` building with windows: ``share`` of the 2.5-4 m bays glazed."""
+    corners = ((0.0, 0.0), (W, 0.0), (W, H), (0.0, H))
+    for (x0, y0), (x1, y1) in zip(corners, corners[1:] + corners[:1], strict=True):
+        cuts = _split(rng, math.hypot(x1 - x0, y1 - y0), 2.5, 4.0)
+        windows = []
+        for ta, tb in zip(cuts[:-1], cuts[1:], strict=True):
+            if rng.random() < share and tb - ta > 1.4:
+                w = float(rng.uniform(0.8, min(2.0, tb - ta - 0.6)))
+                t0 = (ta + tb - w) / 2
+                windows.append((t0, t0 + w))
+        b.wall(x0, y0, x1, y1, windows=windows)
+
+
+class _Floor:
+    """The free floor of one room while it is furnished: pieces keep ``gap_m`` from each other."""
+
+    def __init__(self, x0: float, y0: float, x1: float, y1: float, margin_m: float, gap_m: float) -> None:
+        self.lo, self.hi = (x0 + margin_m, y0 + margin_m), (x1 - margin_m, y1 - margin_m)
+        self.gap_m = gap_m
+        self.taken: list[tuple[float, float, float, float]] = []
+
+    def place(
+        self, rng: np.random.Generator, w: float, h: float, tries: int = 8
+    ) -> tuple[float, float] | None:
+        """A centre for an axis-aligned ``w`` x ``h`` piece clear of the others, or None."""
+        for _ in range(tries):
+            lx, hx = self.lo[0] + w / 2, self.hi[0] - w / 2
+            ly, hy = self.lo[1] + h / 2, self.hi[1] - h / 2
+            if lx > hx or ly > hy:
+                return None
+            cx, cy = float(rng.uniform(lx, hx)), float(rng.uniform(ly, hy))
+            g = self.gap_m
+            rect = (cx - w / 2 - g, cy - h / 2 - g, cx + w / 2 + g, cy + h / 2 + g)
+            if all(
+                rect[2] <= t[0] or t[2] <= rect[0] or rect[3] <= t[1] or t[3] <= rect[1] for t in self.taken
+            ):
+                self.taken.append((cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2))
+                return cx, cy
+        return None
+
+
+CHAIR_M = 0.45
+
+
+def _chairs_around(b: _Builder, rng: np.random.Generator, cx, cy, w, h, n: int) -> None:
+    """``n`` chairs (on legs) around a ``w`` x ``h`` table, a little turned and pushed out."""
+    spots = [(cx + sx * (w / 2 + 0.3), cy + t * h * 0.3, math.pi / 2) for sx in (-1, 1) for t in (0.0,)]
+    spots += [(cx + t * w * 0.3, cy + sy * (h / 2 + 0.3), 0.0) for sy in (-1, 1) for t in (-1, 0, 1)]
+    for k in rng.permutation(len(spots))[:n]:
+        x, y, yaw = spots[k]
+        b.legs(x, y, CHAIR_M, CHAIR_M, yaw + float(rng.normal(0, 0.25)), leg_m=0.03)
+
+
+def _furnish_office(b: _Builder, rng: np.random.Generator, x0, y0, x1, y1) -> None:
+    """Desks with chairs, or a meeting table, or a sofa corner; cabinets; sometimes a glass partition."""
+    floor = _Floor(x0, y0, x1, y1, margin_m=0.45, gap_m=0.45)
+    kind = rng.choice(["desks", "meeting", "lounge"], p=[0.5, 0.3, 0.2])
+    if kind == "desks":
+        for _ in range(int(rng.integers(1, 4))):
+            w, h = float(rng.uniform(1.2, 1.6)), float(rng.uniform(0.6, 0.8))
+            if (c := floor.place(rng, w, h + 0.5)) is not None:
+                b.desk(c[0], c[1] + 0.25, w, h)
+                b.legs(
+                    c[0] + float(rng.uniform(-0.3, 0.3)),
+                    c[1] - h / 2,
+                    CHAIR_M,
+                    CHAIR_M,
+                    float(rng.normal(0, 0.4)),
+                    leg_m=0.03,
+                )
+    elif kind == "meeting":
+        w, h = float(rng.uniform(1.4, 2.4)), float(rng.uniform(0.8, 1.2))
+        if (c := floor.place(rng, w + 1.2, h + 1.2)) is not None:
+            b.legs(c[0], c[1], w, h)
+            _chairs_around(b, rng, c[0], c[1], w, h, int(rng.integers(3, 9)))
+    else:
+        w, h = float(rng.uniform(1.6, 2.2)), float(rng.uniform(0.7, 0.9))
+        if (c := floor.place(rng, w, h)) is not None:
+            b.box(c[0], c[1], w, h)
+        if (c := floor.place(rng, 0.8, 0.5)) is not None:
+            b.legs(c[0], c[1], 0.8, 0.5, leg_m=0.04)
+    for _ in range(int(rng.integers(0, 3))):  # cabinets and shelves, solid to the laser
+        w, h = float(rng.uniform(0.4, 1.2)), float(rng.uniform(0.35, 0.5))
+        if rng.random() < 0.5:
+            w, h = h, w
+        if (c := floor.place(rng, w, h)) is not None:
+            b.box(c[0], c[1], w, h)
+    if rng.random() < 0.25 and x1 - x0 > 3.0:
+        # A glass partition across the room, open at one end.
+        xm = float(rng.uniform(x0 + 1.2, x1 - 1.2))
+        b.pane(xm, y0 + 1.0, xm, y1)
+
+
+def _furnish(b: _Builder, rng: np.random.Generator, x0, y0, x1, y1, n_max=2, clearance=0.75) -> None:
+    """Put up to ``n_max`` tables or cabinets in a room, ``clearance`` metres from its walls."""
+    for _ in range(int(rng.integers(0, n_max + 1))):
+        w, h = float(rng.uniform(0.5, 1.4)), float(rng.uniform(0.4, 0.9))
+        if rng.random() < 0.5:
+            w, h = h, w
+        lx, hx = x0 + clearance + w / 2, x1 - clearance - w / 2
+        ly, hy = y0 + clearance + h / 2, y1 - clearance - h / 2
+        if lx >= hx or ly >= hy:
+            continue
+        b.box(float(rng.uniform(lx, hx)), float(rng.uniform(ly, hy)), w, h)
+
+
+Shelf = Callable[[float, float, float, float], None]
+
+
+def _warehouse_layout(
+    rng: np.random.Generator, b: _Builder, shelf: Shelf, outer: Callable[[float, float], None]
+) -> None:
+    """Shelf rows with aisles between them, cross aisles, and loose pallets.
+
+    ``shelf(cx, cy, depth, length)`` draws one shelf (its long side along y).
+    """
+    W, H = float(rng.uniform(18.0, 26.0)), float(rng.uniform(13.0, 18.0))
+    outer(W, H)
     depth = float(rng.uniform(0.7, 1.0))
     aisle = float(rng.uniform(1.4, 2.0))
     x = float(rng.uniform(2.0, 3.0))
@@ -302,12 +538,105 @@ def _warehouse_v0(seed: int) -> World:
     while x + depth < W - 2.0:
         for ya, yb in ((2.0, cross - aisle / 2), (cross + aisle / 2, H - 2.0)):
             if yb - ya > 1.0:
-                b.box(x + depth / 2, (ya + yb) / 2, depth, yb - ya)
+                shelf(x + depth / 2, (ya + yb) / 2, depth, yb - ya)
         x += depth + aisle
     for _ in range(int(rng.integers(2, 6))):
         s = float(rng.uniform(0.6, 1.0))
         b.box(float(rng.uniform(1.0, W - 1.0)), float(rng.choice([1.0, H - 1.0])), s, s * 0.8)
+
+
+def _warehouse_v0(seed: int) -> World:
+    """Shelf rows with aisles between them, cross aisles, and loose pallets."""
+    rng = np.random.default_rng([0x5E1F, seed])
+    b = _Builder()
+    _warehouse_layout(rng, b, b.box, lambda W, H: b.rect_walls(0.0, 0.0, W, H))
     return b.build("warehouse-v0", seed)
+
+
+def _warehouse_v1(seed: int) -> World:
+    """A warehouse at work: racks of posts, part stocked, that the laser sees through; windows in
+    the outer walls; pallets; people walking the aisles."""
+    rng = np.random.default_rng([0x5E1F, 1, seed])
+    clutter = np.random.default_rng([0x5E1F, 2, seed])
+    b = _Builder()
+
+    def rack(cx: float, cy: float, depth: float, length: float) -> None:
+        stock, y = [], 0.1
+        while y < length - 0.5:
+            run = float(clutter.uniform(0.6, 1.6))
+            if clutter.random() < 0.55:
+                stock.append((y, min(y + run, length - 0.1)))
+            y += run + float(clutter.uniform(0.1, 0.6))
+        b.rack(cx, cy, depth, length, stock)
+
+    _warehouse_layout(rng, b, rack, lambda W, H: _windowed_walls(b, clutter, W, H, share=0.3))
+    return b.build(
+        "warehouse-v1",
+        seed,
+        people=int(clutter.integers(1, 4)),
+        people_speed_mps=float(clutter.uniform(0.8, 1.3)),
+    )
+
+
+CAVE_CELL_M = 0.25
+
+
+def _cave_rock(rng: np.random.Generator) -> np.ndarray:
+    """A cellular-automaton cave on a :data:`CAVE_CELL_M` grid: ``True`` is rock, one open region."""
+    w, h = int(rng.integers(64, 88)), int(rng.integers(44, 60))
+    rock = rng.random((h, w)) < 0.44
+    for _ in range(5):
+        n = cv2.filter2D(
+            rock.astype(np.uint8), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT
+        )
+        rock = np.where(rock, n >= 4, n >= 5) | _frame(h, w, 2)
+    # Keep the largest open region; everything else becomes rock.
+    cave = largest_region(~rock)
+    return ~cave if cave.any() else rock
+
+
+def _cave_world(rock: np.ndarray, world_id: str) -> World:
+    """Irregular rock walls traced from a rock grid into polygons with OpenCV contours."""
+    grid = OccupancyGrid(np.where(rock, 5.0, -5.0).astype(np.float32), CAVE_CELL_M)
+    return world_from_grid(grid, world_id, smooth_px=0.8)
+
+
+def _cave_v0(seed: int) -> World:
+    """Irregular rock walls: a cellular-automaton cave, traced into polygons with OpenCV contours."""
+    world = _cave_world(_cave_rock(np.random.default_rng([0xCA7E, seed])), "cave-v0")
+    return World(
+        "cave-v0", seed, world.segments, np.full(len(world.segments), 0.03), interior_xy=world.interior_xy
+    )
+
+
+def _cave_v1(seed: int) -> World:
+    """A cave with fallen rocks (specks and stones on the floor) and a couple of cavers walking."""
+    rng = np.random.default_rng([0xCA7E, 1, seed])
+    clutter = np.random.default_rng([0xCA7E, 2, seed])
+    rock = _cave_rock(rng)
+    world = _cave_world(rock, "cave-v1")
+    # Stones lie where the floor is at least 0.5 m from the rock, so no passage gets blocked.
+    depth = cv2.distanceTransform((~rock).astype(np.uint8), cv2.DIST_L2, 5) * CAVE_CELL_M
+    spots = np.argwhere(depth >= 0.75)
+    stones = []
+    for k in clutter.permutation(len(spots))[: int(clutter.integers(15, 40))]:
+        r, c = spots[k]
+        x, y = (c + clutter.uniform(0, 1)) * CAVE_CELL_M, (r + clutter.uniform(0, 1)) * CAVE_CELL_M
+        if math.dist((x, y), world.interior_xy) < 0.6:  # the interior point stays free
+            continue
+        radius = float(clutter.choice([0.04, 0.06, 0.1, 0.18], p=[0.35, 0.3, 0.2, 0.15]))
+        phi = np.sort(clutter.uniform(0, 2 * math.pi, 6))
+        stones.append(np.stack([x + radius * np.cos(phi), y + radius * np.sin(phi)], axis=1))
+    return World(
+        "cave-v1",
+        seed,
+        world.segments,
+        np.full(len(world.segments), 0.03),
+        tuple(stones),
+        interior_xy=world.interior_xy,
+        people=int(clutter.integers(1, 3)),
+        people_speed_mps=float(clutter.uniform(0.4, 0.7)),
+    )
 
 
 def _maze_v0(seed: int) -> World:
@@ -353,28 +682,6 @@ def _maze_v0(seed: int) -> World:
     return b.build("maze-v0", seed)
 
 
-def _cave_v0(seed: int) -> World:
-    """Irregular rock walls: a cellular-automaton cave, traced into polygons with OpenCV contours."""
-    rng = np.random.default_rng([0xCA7E, seed])
-    cell = 0.25
-    w, h = int(rng.integers(64, 88)), int(rng.integers(44, 60))
-    rock = rng.random((h, w)) < 0.44
-    for _ in range(5):
-        n = cv2.filter2D(
-            rock.astype(np.uint8), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT
-        )
-        rock = np.where(rock, n >= 4, n >= 5) | _frame(h, w, 2)
-    # Keep the largest open region; everything else becomes rock.
-    cave = largest_region(~rock)
-    if cave.any():
-        rock = ~cave
-    grid = OccupancyGrid(np.where(rock, 5.0, -5.0).astype(np.float32), cell)
-    world = world_from_grid(grid, "cave-v0", smooth_px=0.8)
-    return World(
-        "cave-v0", seed, world.segments, np.full(len(world.segments), 0.03), interior_xy=world.interior_xy
-    )
-
-
 def _frame(h: int, w: int, k: int) -> np.ndarray:
     m = np.zeros((h, w), bool)
     m[:k], m[-k:], m[:, :k], m[:, -k:] = True, True, True, True
@@ -387,6 +694,9 @@ WORLDS: dict[str, Callable[[int], World]] = {
     "warehouse-v0": _warehouse_v0,
     "cave-v0": _cave_v0,
     "maze-v0": _maze_v0,
+    "office-v1": _office_v1,
+    "warehouse-v1": _warehouse_v1,
+    "cave-v1": _cave_v1,
 }
 
 
@@ -456,8 +766,20 @@ def world_from_map(path: str | Path, *, resolution_m: float | None = None) -> Wo
         raise WorldError(exc.message.split(": ", 1)[-1], path=path) from None
 
 
-_YAML_KEYS = ("name", "wall_thickness_m", "segments", "boxes", "polygons")
+_YAML_KEYS = ("name", "wall_thickness_m", "segments", "boxes", "polygons", "glass", "people", "furniture")
 _BOX_KEYS = ("center", "size", "yaw")
+_GLASS_KEYS = ("segments", "return_rate")
+_PEOPLE_KEYS = ("count", "speed_mps")
+#: Furniture a world YAML may hold: kind -> how the builder draws a piece ``(cx, cy, w, h, yaw)``.
+FURNITURE_KINDS: dict[str, Callable[[_Builder, float, float, float, float, float], None]] = {
+    "table": lambda b, cx, cy, w, h, yaw: b.legs(cx, cy, w, h, yaw),
+    "chair": lambda b, cx, cy, w, h, yaw: b.legs(cx, cy, w, h, yaw, leg_m=0.03),
+    "desk": lambda b, cx, cy, w, h, yaw: b.desk(cx, cy, w, h, yaw),
+    "sofa": lambda b, cx, cy, w, h, yaw: b.box(cx, cy, w, h, yaw),
+    "cabinet": lambda b, cx, cy, w, h, yaw: b.box(cx, cy, w, h, yaw),
+    "rack": lambda b, cx, cy, w, h, yaw: b.rack(cx, cy, w, h),
+}
+_FURNITURE_KEYS = ("kind", "center", "size", "yaw")
 
 
 def _check_keys(doc: dict, valid: tuple[str, ...], where: str, path: Path) -> None:
@@ -476,6 +798,12 @@ def world_from_yaml(path: str | Path) -> World:
         segments: [[0, 0, 10, 0], [10, 0, 10, 6], [10, 6, 0, 6], [0, 6, 0, 0], [5, 0, 5, 4.5]]
         boxes: [{center: [2, 2], size: [1.2, 0.6], yaw: 0.3}]
         polygons: [[[7, 1], [8, 1.5], [7.5, 2.5]]]
+        glass: {segments: [[5, 4.5, 5, 6]], return_rate: 0.3}   # a glass wall
+        people: {count: 2, speed_mps: 0.8}
+        furniture: [{kind: table, center: [7.5, 4], size: [1.6, 0.9]}, {kind: chair, center: [7.5, 3.2]}]
+
+    ``furniture`` kinds: see :data:`FURNITURE_KINDS` (a chair's size defaults to
+    0.45 m square, a rack's yaw is 0: its long side runs along y).
     """
     path = Path(path)
     try:
@@ -515,15 +843,53 @@ def world_from_yaml(path: str | Path) -> World:
                 b.box(float(cx), float(cy), float(w), float(h), float(box.get("yaw", 0.0)))
         for poly in doc.get("polygons") or []:
             b.polygon([[float(x), float(y)] for x, y in poly])
+        for i, item in enumerate(doc.get("furniture") or []):
+            _yaml_furniture(b, item, i, path)
+        glass = _yaml_section(doc, "glass", _GLASS_KEYS, path)
+        for i, pane in enumerate(glass.get("segments") or []):
+            x0, y0, x1, y1 = (float(v) for v in pane)
+            if math.hypot(x1 - x0, y1 - y0) <= 1e-6:
+                raise WorldError(f"glass.segments[{i}] {pane!r} has zero length", path=path)
+            b.pane(x0, y0, x1, y1)
+        people = _yaml_section(doc, "people", _PEOPLE_KEYS, path)
+        extra = {
+            "glass_return_rate": glass.get("return_rate", DEFAULT_GLASS_RETURN_RATE),
+            "people": people.get("count", 0),
+            "people_speed_mps": people.get("speed_mps", DEFAULT_PEOPLE_SPEED_MPS),
+        }
     except (TypeError, ValueError, KeyError, OverflowError) as exc:
         raise WorldError(f"malformed geometry: {exc!r}", path=path) from None
     if not b.segments and not b.polygons:
         raise WorldError("the world has no walls", path=path)
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            return b.build(str(doc.get("name", path.stem)), None, source="yaml")
+            return b.build(str(doc.get("name", path.stem)), None, source="yaml", **extra)
     except WorldError as exc:
         raise WorldError(exc.message, path=path) from None
+
+
+def _yaml_section(doc: dict, key: str, valid: tuple[str, ...], path: Path) -> dict:
+    """An optional mapping of a world YAML (``glass``, ``people``), its keys checked."""
+    section = doc.get(key) or {}
+    if not isinstance(section, dict):
+        raise WorldError(f"{key} must be a mapping with {' and '.join(valid)}, got {section!r}", path=path)
+    _check_keys(section, valid, key, path)
+    return section
+
+
+def _yaml_furniture(b: _Builder, item, i: int, path: Path) -> None:
+    if not isinstance(item, dict):
+        raise WorldError(f"furniture[{i}] must be a mapping with kind and center", path=path)
+    _check_keys(item, _FURNITURE_KEYS, f"furniture[{i}]", path)
+    kind = item.get("kind")
+    if kind not in FURNITURE_KINDS:
+        raise WorldError(unknown_name(f"furniture[{i}] kind", str(kind), sorted(FURNITURE_KINDS)), path=path)
+    cx, cy = (float(v) for v in item["center"])
+    w, h = (float(v) for v in item.get("size", (CHAIR_M, CHAIR_M)))
+    if not (w > 0 and h > 0):
+        raise WorldError(f"furniture[{i}]: size must be positive, got {item.get('size')!r}", path=path)
+    with np.errstate(over="ignore", invalid="ignore"):  # World refuses the infs (its extent check)
+        FURNITURE_KINDS[kind](b, cx, cy, w, h, float(item.get("yaw", 0.0)))
 
 
 def make_world(world: str | Path | World, seed: int = 0, *, image_resolution_m: float | None = None) -> World:

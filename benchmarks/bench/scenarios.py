@@ -18,6 +18,8 @@ from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import ConfigError, unknown_name
 
 WORLDS = ("office-v0", "warehouse-v0", "cave-v0")
+#: The lived-in worlds: furniture, glass and people (see :mod:`sim.worlds`).
+LIVED_IN_WORLDS = ("office-v1", "warehouse-v1", "cave-v1")
 
 
 @dataclass(frozen=True)
@@ -46,14 +48,21 @@ _TEAMS = {
         ((0.1, 0.4, 0.7, 1.0), (0.9, 0.2, 0.6, 0.3), (0.0, 0.5, 1.0, 0.3)),
     ),
 }
-#: Each team twice: ``-v0`` maps by dead reckoning (as every run before SLAM, reproduced byte for
-#: byte), ``-v1`` by SLAM with loop closure, as real robots do.
+#: Each team three times: ``-v0`` maps by dead reckoning (as every run before SLAM, reproduced byte
+#: for byte), ``-v1`` by SLAM with loop closure, as real robots do, and ``-v2`` by SLAM in the
+#: lived-in ``-v1`` worlds.
 SCENARIOS: dict[str, Scenario] = {
-    f"{team}-{version}": Scenario(f"{team}-{version}", f"{text} ({mapper})", noise_sets, mapper=mapper)
-    for version, mapper in (("v0", "odometry-v0"), ("v1", "graph-v0"))
+    f"{team}-{version}": Scenario(
+        f"{team}-{version}", f"{text} ({mapper}{where})", noise_sets, worlds, mapper
+    )
+    for version, mapper, worlds, where in (
+        ("v0", "odometry-v0", WORLDS, ""),
+        ("v1", "graph-v0", WORLDS, ""),
+        ("v2", "graph-v0", LIVED_IN_WORLDS, ", lived-in worlds"),
+    )
     for team, (text, noise_sets) in _TEAMS.items()
 }
-_V1 = tuple(s for s in SCENARIOS if s.endswith("-v1"))
+_V2 = tuple(s for s in SCENARIOS if s.endswith("-v2"))
 
 
 @dataclass(frozen=True)
@@ -70,8 +79,8 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
-        Preset("quick", _V1, trials_per_world=4, duration_s=40.0),
-        Preset("full", _V1, trials_per_world=40, duration_s=90.0),
+        Preset("quick", _V2, trials_per_world=4, duration_s=40.0),
+        Preset("full", _V2, trials_per_world=40, duration_s=90.0),
         # For tests and smoke checks: one scenario, one world, a few short trials.
         Preset("smoke", ("hetero-pair-v0",), trials_per_world=3, duration_s=15.0, worlds=("office-v0",)),
     )

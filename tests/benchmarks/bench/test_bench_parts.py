@@ -16,8 +16,8 @@ from mapping import ConfigError
 
 
 def test_unknown_ids_list_the_valid_ones():
-    with pytest.raises(ConfigError, match="did you mean 'hetero-pair-v1'.*homo-pair-v0"):
-        get_scenario("hetero-pair-v2")
+    with pytest.raises(ConfigError, match="did you mean 'hetero-pair-v2'.*homo-pair-v0"):
+        get_scenario("hetero-pair-v3")
     with pytest.raises(ConfigError, match="quick"):
         get_preset("quik")
 
@@ -28,9 +28,14 @@ def test_expansion_is_deterministic_and_uses_evaluation_seeds():
     assert a != expand(get_preset("quick"), master_seed=4)
     assert len({s.key for s in a}) == len(a) == 3 * 3 * get_preset("quick").trials_per_world
     assert all(s.world_seed >= EVAL_SEED_MIN and s.seed >= EVAL_SEED_MIN for s in a)
-    assert {s.world for s in a} == {"office-v0", "warehouse-v0", "cave-v0"}
-    # quick runs the SLAM scenarios; the -v0 ones keep dead reckoning.
-    assert {s.scenario for s in a} == {"hetero-pair-v1", "homo-pair-v1", "team4-v1"}
+    assert {s.world for s in a} == {"office-v1", "warehouse-v1", "cave-v1"}
+    # quick runs the SLAM scenarios in the lived-in worlds; the -v0 ones keep dead reckoning.
+    assert {s.scenario for s in a} == {"hetero-pair-v2", "homo-pair-v2", "team4-v2"}
+    assert {s.world for s in expand(get_preset("quick"), scenarios=("team4-v1",))} == {
+        "office-v0",
+        "warehouse-v0",
+        "cave-v0",
+    }
     assert {s.mapper for s in a} == {"graph-v0"}
     assert {s.mapper for s in expand(get_preset("smoke"), master_seed=3)} == {"odometry-v0"}
 
