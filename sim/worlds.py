@@ -615,11 +615,11 @@ def _cave_v1(seed: int) -> World:
     clutter = np.random.default_rng([0xCA7E, 2, seed])
     rock = _cave_rock(rng)
     world = _cave_world(rock, "cave-v1")
-    # Stones lie where the floor is at least 0.5 m from the rock, so no passage gets blocked.
+    # Stones lie where the floor is at least 0.6 m from the rock, so no passage gets blocked.
     depth = cv2.distanceTransform((~rock).astype(np.uint8), cv2.DIST_L2, 5) * CAVE_CELL_M
-    spots = np.argwhere(depth >= 0.75)
+    spots = np.argwhere(depth >= 0.6)
     stones = []
-    for k in clutter.permutation(len(spots))[: int(clutter.integers(15, 40))]:
+    for k in clutter.permutation(len(spots))[: int(clutter.integers(20, 45))]:
         r, c = spots[k]
         x, y = (c + clutter.uniform(0, 1)) * CAVE_CELL_M, (r + clutter.uniform(0, 1)) * CAVE_CELL_M
         if math.dist((x, y), world.interior_xy) < 0.6:  # the interior point stays free
