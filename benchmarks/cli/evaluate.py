@@ -16,7 +16,7 @@ from benchmarks.cli.slam import (
     RangeOpt,
     map_recorded_log,
 )
-from benchmarks.eval.config import LOCALISATIONS, LabelStudyConfig, QualityEvalConfig
+from benchmarks.eval.config import LOCALISATIONS, LabelStudyConfig, QualityEvalConfig, RealismConfig
 
 eval_app = typer.Typer(
     name="eval",
@@ -138,6 +138,49 @@ def label_report(
         emit_json(summary)
         return
     typer.echo(markdown(summary), nl=False)
+
+
+@eval_app.command("realism")
+def realism_report(
+    out: Annotated[Path, typer.Option("--out", help="Folder for realism.md, .json and .png.")] = Path(
+        "gridmerge-results/realism"
+    ),
+    seeds_per_world: Annotated[
+        int, typer.Option("--seeds-per-world", min=1, help="Runs per world and noise level.")
+    ] = RealismConfig.seeds_per_world,
+    duration: Annotated[
+        float, typer.Option("--duration", min=1.0, help="Simulated seconds per run.")
+    ] = RealismConfig.duration_s,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, help="Simulations run side by side.")
+    ] = RealismConfig.workers,
+    docs: Annotated[
+        Path | None,
+        typer.Option(
+            "--docs",
+            help="Also write the table into this Markdown file (between its realism markers), "
+            "and the picture into images/ beside it, e.g. docs/sim.md.",
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Simulated maps of the lived-in worlds beside the real SLAM maps, in figures that need no truth.
+
+    One robot per run, the default mapper, noise levels 0, 0.5 and 1, evaluation
+    seeds. Every map at 0.05 m: occupied share, wall thickness, specks, spikes and
+    open space (see mapping.appearance). The target: the real maps' median of each
+    figure lies between the smallest and largest per-level median of the
+    simulated maps. Writes OUT/realism.md, OUT/realism.json and OUT/realism.png.
+    """
+    from benchmarks.eval.realism import jobs, markdown, run
+
+    config = RealismConfig(seeds_per_world=seeds_per_world, duration_s=duration, workers=workers)
+    with progress_bar("simulated maps", len(jobs(config))) as advance:
+        summary = run(config, out, docs=docs, progress=advance)
+    if json_out:
+        emit_json(summary)
+        return
+    typer.echo(markdown(summary, str(out / "realism.png")), nl=False)
 
 
 @eval_app.command("slam")

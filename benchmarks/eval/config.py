@@ -89,3 +89,36 @@ class LabelStudyConfig:
         if self.big:
             parts.append("--big")
         return " ".join(parts)
+
+
+#: The noise levels and worlds of the realism table.
+REALISM_LEVELS = (0.0, 0.5, 1.0)
+REALISM_WORLDS = ("office-v1", "warehouse-v1", "cave-v1")
+
+
+@dataclass(frozen=True)
+class RealismConfig:
+    """What the realism table depends on: the simulated maps it measures beside the real ones.
+
+    One robot per run, as one robot made each real map, with ``gridmerge
+    simulate``'s default mapper.
+    """
+
+    seeds_per_world: int = 2
+    duration_s: float = 120.0
+    worlds: tuple[str, ...] = REALISM_WORLDS
+    levels: tuple[float, ...] = REALISM_LEVELS
+    mapper: str = "graph-v0"
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.seeds_per_world < 1 or not self.duration_s > 0 or self.workers < 1:
+            raise ConfigError(
+                "seeds_per_world and workers must be >= 1 and duration_s > 0, "
+                f"got {self.seeds_per_world=}, {self.duration_s=}, {self.workers=}"
+            )
+
+    def command(self) -> str:
+        return (
+            f"gridmerge eval realism --seeds-per-world {self.seeds_per_world} --duration {self.duration_s:g}"
+        )

@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import warnings
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
@@ -34,15 +32,13 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+from benchmarks.data.real_maps import load_real, real_map_paths
 from benchmarks.eval.config import QualityEvalConfig
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import (
-    MapWarning,
     OccupancyGrid,
     atomic_write_bytes,
     check_writable_dir,
-    read_image_map,
-    read_map,
     turned,
 )
 from mapping.figures import png_bytes, pyplot
@@ -54,16 +50,12 @@ from quality.metrics import balanced_accuracy, l1_distance_to
 NOISE_LEVELS = tuple(round(0.1 * i, 1) for i in range(11))
 #: Labels without the local alignment search, to show what the search changes.
 NO_SEARCH = LabelConfig(max_shift_cells=0, max_turn_deg=0.0)
-REAL_MAPS = Path(
-    os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[1].parent / "shared" / "real_maps")
-)
+
 #: Arbitrary turns (degrees) whose effect on each real map's score is reported.
 TURNS_DEG = (17.0, 45.0, 120.0)
 #: Upper edges (cells) of the ψ_loc bands whose accuracy is reported; the label threshold is one.
 #: Errors far from the threshold are fragments whose label the view cannot show, not near misses.
 PSI_BAND_EDGES_CELLS = (0.5, 1.0, LabelConfig().good_psi_cells, 2.0, 3.0, 5.0, 10.0)
-#: Maps in the real-map folder without a YAML, with the resolution their source gives.
-BARE_IMAGES_M = {"willow_garage/willow-full.pgm": 0.1}
 
 
 def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisation: bool = False):
@@ -165,22 +157,6 @@ def accuracy_by_psi_band(maps: list[dict]) -> list[dict]:
 
 def spearman(x, y) -> float:
     return float(spearmanr(np.asarray(x, float), np.asarray(y, float)).statistic)
-
-
-def real_map_paths() -> list[tuple[str, Path]]:
-    if not REAL_MAPS.is_dir():
-        return []
-    out = [(str(p.relative_to(REAL_MAPS)), p) for p in sorted(REAL_MAPS.glob("*/*.yaml"))]
-    out += [(name, REAL_MAPS / name) for name in BARE_IMAGES_M if (REAL_MAPS / name).is_file()]
-    return out
-
-
-def load_real(name: str, path: Path) -> OccupancyGrid:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", MapWarning)  # relocated images, remapped greys: expected here
-        if name in BARE_IMAGES_M:
-            return read_image_map(path, BARE_IMAGES_M[name])
-        return read_map(path)
 
 
 def scatter_png(rows: list[dict]) -> bytes:

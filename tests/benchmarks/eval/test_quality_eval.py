@@ -7,6 +7,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from benchmarks.cli import main
+from benchmarks.data import real_maps
 from benchmarks.eval import quality as quality_eval
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import OccupancyGrid, write_map
@@ -18,7 +19,7 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     r, c = np.indices((120, 140))
     rooms = np.where((r % 30 == 0) | (c % 35 == 0), 100, 0)
     write_map(OccupancyGrid.from_trinary(rooms, 0.05), tmp_path / "real" / "site" / "rooms.yaml")
-    monkeypatch.setattr(quality_eval, "REAL_MAPS", tmp_path / "real")
+    monkeypatch.setattr(real_maps, "REAL_MAPS", tmp_path / "real")
     with pytest.raises(SystemExit) as exc:
         main(
             ["eval", "quality", "--out", str(tmp_path), "--runs-per-level", "1", "--duration", "4", "--json"]
