@@ -168,12 +168,21 @@ class World:
         for (x0, y0, x1, y1), r in walls:
             reach = max(r + grow_cells * res, 0.71 * res)
             _stamp_capsule(occ, spec, (x0, y0), (x1, y1), reach)
+        edge_reach = max(grow_cells, 0.71) * res if grow_cells > 0 else None
+        small: dict[tuple[int, int], list[np.ndarray]] = {}
         for poly in self.polygons:
+            size_m = float(np.ptp(poly, axis=0).max())
+            if size_m <= SMALL_POLYGON_M:
+                # Batched by vertex count and size, so that each batch's windows fit its polygons.
+                small.setdefault((len(poly), int(np.searchsorted(_BATCH_SIZES_M, size_m))), []).append(poly)
+                continue
             _stamp_polygon(occ, spec, poly)
-            if grow_cells > 0:
+            if edge_reach is not None:
                 ring = np.concatenate([poly, poly[:1]])
                 for a, b in zip(ring[:-1], ring[1:], strict=True):
-                    _stamp_capsule(occ, spec, a, b, max(grow_cells, 0.71) * res)
+                    _stamp_capsule(occ, spec, a, b, edge_reach)
+        for polys in small.values():
+            _stamp_small_polygons(occ, spec, np.stack(polys), edge_reach)
         return occ
 
 
@@ -223,6 +232,51 @@ def _stamp_polygon(occ: np.ndarray, spec: GridSpec, poly: np.ndarray) -> None:
         x_cross = xa + (py - ya) * (xb - xa) / (yb - ya)
         inside ^= spans & (px < x_cross)
     occ[r0:r1, c0:c1] |= inside
+
+
+#: Polygons no larger than this (legs, posts, stones, stock) are stamped together, in batches.
+SMALL_POLYGON_M = 2.0
+_BATCH_SIZES_M = (0.1, 0.2, 0.4, 0.8, 1.2, 1.6, SMALL_POLYGON_M)
+
+
+def _stamp_small_polygons(
+    occ: np.ndarray, spec: GridSpec, polys: np.ndarray, edge_reach: float | None
+) -> None:
+    """Stamp ``polys`` ``(N, K, 2)`` at once: cells whose centres lie inside one, or within
+    ``edge_reach`` of its edges; the same cells as :func:`_stamp_polygon` and
+    :func:`_stamp_capsule` one by one, in a window of cells around each polygon."""
+    res = spec.resolution_m
+    ox, oy = spec.origin.x, spec.origin.y
+    h, w = occ.shape
+    reach = edge_reach or 0.0
+    c0 = np.floor((polys[..., 0].min(axis=1) - reach - ox) / res).astype(np.int64)
+    r0 = np.floor((polys[..., 1].min(axis=1) - reach - oy) / res).astype(np.int64)
+    side = int(math.ceil((float(np.ptp(polys, axis=1).max()) + 2 * reach) / res)) + 2
+    cols = c0[:, None] + np.arange(side)  # (N, side)
+    rows = r0[:, None] + np.arange(side)
+    px = (ox + (cols + 0.5) * res)[:, None, :]  # (N, 1, side)
+    py = (oy + (rows + 0.5) * res)[:, :, None]  # (N, side, 1)
+    hit = np.zeros((len(polys), side, side), bool)
+    for k in range(polys.shape[1]):
+        a, b = polys[:, k], polys[:, (k + 1) % polys.shape[1]]
+        xa, ya, xb, yb = (v[:, None, None] for v in (a[:, 0], a[:, 1], b[:, 0], b[:, 1]))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = xa + (py - ya) * (xb - xa) / (yb - ya)
+        hit ^= (ya != yb) & ((ya > py) != (yb > py)) & (px < x_cross)
+    if edge_reach is not None:
+        for k in range(polys.shape[1]):
+            a, b = polys[:, k], polys[:, (k + 1) % polys.shape[1]]
+            ax, ay = a[:, 0, None, None], a[:, 1, None, None]
+            dx, dy = (b[:, 0] - a[:, 0])[:, None, None], (b[:, 1] - a[:, 1])[:, None, None]
+            L2 = dx * dx + dy * dy
+            qx, qy = px - ax, py - ay
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(L2 > 0, np.clip((qx * dx + qy * dy) / L2, 0.0, 1.0), 0.0)
+            hit |= (qx - t * dx) ** 2 + (qy - t * dy) ** 2 <= reach * reach
+    n, i, j = np.nonzero(hit)
+    r, c = rows[n, i], cols[n, j]
+    keep = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+    occ[r[keep], c[keep]] = True
 
 
 # -- building blocks ------------------------------------------------------------------
