@@ -99,7 +99,7 @@ def fragments(
         from sim.worlds import WorldError
 
         raise WorldError(unknown_name("world", unknown[0], world_ids()))
-    with progress_bar("simulating and labelling", len(plan_jobs(config, world_ids()))) as advance:
+    with progress_bar("simulating and labelling", len(plan_jobs(config))) as advance:
         manifest = generate(
             config, out, executor=executor, workers=workers, address=address, progress=advance
         )

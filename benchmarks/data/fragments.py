@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import tempfile
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
@@ -50,6 +51,9 @@ from quality.dataset import SPLITS, write_dataset
 from quality.fragments import qualifying_windows, random_positions, to_model_resolution
 from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG, LabelConfig, label_fragments
 
+#: The worlds training data and the quality evaluation are made of by default: the clean ``-v0``
+#: worlds (the lived-in ``-v1`` ones are for the quality issue to move to).
+TRAINING_WORLDS = ("cave-v0", "maze-v0", "office-v0", "warehouse-v0")
 #: World seeds of split s are SPLIT_SEED_BASE[s] + 0, 1, 2, ...: disjoint worlds per split.
 SPLIT_SEED_BASE = {"train": 0, "val": 300_000, "test": 600_000}
 #: Share of the maps that go to each split.
@@ -117,9 +121,9 @@ class MapJob:
     randomisation: list[dict] = field(default_factory=list)
 
 
-def plan_jobs(config: FragmentsConfig, world_ids: list[str]) -> list[MapJob]:
+def plan_jobs(config: FragmentsConfig, world_ids: Sequence[str] = TRAINING_WORLDS) -> list[MapJob]:
     """Every map to make, in order, each with its own seeds drawn from one ``SeedSequence``."""
-    worlds = list(config.worlds) or world_ids
+    worlds = list(config.worlds) or list(world_ids)
     counts = {s: max(1, round(config.maps * SPLIT_SHARE[s])) for s in ("val", "test")}
     counts["train"] = max(1, config.maps - counts["val"] - counts["test"])
     root = np.random.SeedSequence(config.seed)
@@ -299,11 +303,9 @@ def generate(
     put back in job order, so the bytes do not depend on the executor or the
     number of workers.
     """
-    from sim.worlds import world_ids
-
     check_executor(executor, address)
     out_dir = check_writable_dir(out_dir)
-    jobs = plan_jobs(config, world_ids())
+    jobs = plan_jobs(config)
     label_config = config.label_config()
     order = {id(job): k for k, job in enumerate(jobs)}
     results: list = [None] * len(jobs)

@@ -183,9 +183,7 @@ def run(
     """Run the study into ``out`` and return its summary; ``progress(1)`` after each variant."""
     out = check_writable_dir(out)
     variants = [parse_variant(v) for v in config.variants]
-    from sim.worlds import world_ids
-
-    jobs = plan_jobs(FragmentsConfig(maps=config.maps, seed=config.seed, per_map=config.per_map), world_ids())
+    jobs = plan_jobs(FragmentsConfig(maps=config.maps, seed=config.seed, per_map=config.per_map))
     maps = {"train": [], "val": []}
     perfect = config.localisation == "perfect"
     simulate = partial(robot_maps, perfect_localisation=perfect)

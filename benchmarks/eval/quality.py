@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+from benchmarks.data.fragments import TRAINING_WORLDS
 from benchmarks.data.real_maps import load_real, real_map_paths
 from benchmarks.eval.config import QualityEvalConfig
 from benchmarks.seeds import EVAL_SEED_MIN
@@ -63,9 +64,9 @@ def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisatio
 
     ``perfect_localisation``: the levels' scan noise without their odometry drift and pose jumps.
     """
-    from sim import NoiseProfile, SimConfig, run_simulation, world_ids
+    from sim import NoiseProfile, SimConfig, run_simulation
 
-    for w_i, world in enumerate(world_ids()):
+    for w_i, world in enumerate(TRAINING_WORLDS):
         for l_i, level in enumerate(NOISE_LEVELS):
             for k in range(runs_per_level):
                 world_seed = EVAL_SEED_MIN + 1000 * w_i + 100 * k + l_i
@@ -239,9 +240,8 @@ def markdown(summary: dict) -> str:
 
 def held_out_count(runs_per_level: int) -> int:
     """How many maps :func:`held_out_maps` yields (for a progress bar)."""
-    from sim import world_ids
 
-    return len(world_ids()) * len(NOISE_LEVELS) * runs_per_level
+    return len(TRAINING_WORLDS) * len(NOISE_LEVELS) * runs_per_level
 
 
 def run(

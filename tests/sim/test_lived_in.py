@@ -223,3 +223,23 @@ def test_bad_world_yaml_is_one_line_and_exit_2(tmp_path, capsys, body, message):
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and str(path) in err and message in err
     assert not (tmp_path / "out").exists()
+
+
+def test_datasets_of_lived_in_worlds_are_byte_identical(tmp_path):
+    from benchmarks.data.fragments import FragmentsConfig, generate, plan_jobs
+
+    cfg = FragmentsConfig(maps=3, per_map=20, duration_s=8.0, worlds=("office-v1",))
+    assert {j.world for j in plan_jobs(cfg)} == {"office-v1"}
+    # The default stays on the clean worlds (the quality issue moves it).
+    assert {j.world for j in plan_jobs(FragmentsConfig(maps=8))} == {
+        "cave-v0",
+        "maze-v0",
+        "office-v0",
+        "warehouse-v0",
+    }
+    generate(cfg, tmp_path / "a")
+    generate(cfg, tmp_path / "b")
+    assert (tmp_path / "a" / "manifest.json").read_bytes() == (tmp_path / "b" / "manifest.json").read_bytes()
+    for name in ("train-000.npz", "val-000.npz", "test-000.npz"):
+        a, b = np.load(tmp_path / "a" / name), np.load(tmp_path / "b" / name)
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
