@@ -554,6 +554,16 @@ def _furnish_office(b: _Builder, rng: np.random.Generator, x0, y0, x1, y1) -> No
             w, h = h, w
         if (c := floor.place(rng, w, h)) is not None:
             b.box(c[0], c[1], w, h)
+    # Along the outer wall (away from the corridor, so no door is blocked): radiators, bins, boxes
+    # and low cabinets flush with it, which make a real map's walls ragged.
+    wall_y, inward = (y0, 1.0) if y0 == 0.0 else (y1, -1.0)
+    x = x0 + WALL_RADIUS_M + float(rng.uniform(0.0, 0.4))
+    while x < x1 - 0.3:
+        length = float(rng.uniform(0.2, 0.9))
+        if rng.random() < 0.55 and x + length < x1 - WALL_RADIUS_M:
+            depth = float(rng.uniform(0.08, 0.35))
+            b.box(x + length / 2, wall_y + inward * (WALL_RADIUS_M + depth / 2), length, depth)
+        x += length + float(rng.uniform(0.05, 0.6))
     if rng.random() < 0.25 and x1 - x0 > 3.0:
         # A glass partition across the room, open at one end.
         xm = float(rng.uniform(x0 + 1.2, x1 - 1.2))

@@ -4,7 +4,8 @@ that need no truth (:mod:`mapping.appearance`).
 Every map is first brought to the quality model's 0.05 m, class-aware, as the
 scorer does. The simulated maps come from one robot per run, mapping with the
 default mapper, at noise levels 0, 0.5 and 1, several evaluation seeds per
-``-v1`` world. The target, for every figure: the real maps' median lies between
+``-v1`` world; a run ends when the robot has mapped the place (the simulator's
+``stop_coverage``) or at its duration, as a mapping session does. The target, for every figure: the real maps' median lies between
 the smallest and the largest per-level median of the simulated maps.
 """
 
@@ -70,7 +71,6 @@ def simulate(job: dict) -> tuple[dict, OccupancyGrid]:
         seed=job["seed"],
         duration_s=job["duration_s"],
         mapper=job["mapper"],
-        stop_coverage=None,
     )
     grid = to_model_resolution(run_simulation(cfg).robots[0].map)
     return appearance(grid).as_dict(), grid
