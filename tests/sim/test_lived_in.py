@@ -60,9 +60,14 @@ def test_glass_is_in_the_truth_but_not_in_the_lasers_raster():
     spec = w.grid_spec(0.05)
     with_glass, without = w.rasterize(spec), w.rasterize(spec, glass=False)
     assert (without <= with_glass).all()
-    mid = (w.glass[0, :2] + w.glass[0, 2:]) / 2
-    r, c = np.floor(spec.world_to_cell(mid[None])[0]).astype(int)
-    assert with_glass[r, c] and not without[r, c]
+    only_glass = np.argwhere(with_glass & ~without)
+    assert len(only_glass) >= 20
+    # Every such cell lies on a pane: within its half-thickness plus the truth's reach of one.
+    xy = spec.cell_to_world(only_glass + 0.5)
+    a, d = w.glass[:, :2], w.glass[:, 2:] - w.glass[:, :2]
+    t = np.clip(((xy[:, None] - a) * d).sum(-1) / (d * d).sum(-1), 0, 1)
+    dist = np.linalg.norm(xy[:, None] - (a + t[..., None] * d), axis=-1).min(axis=1)
+    assert dist.max() <= GLASS_RADIUS_M + 0.71 * 0.05 + 1e-9
     # The panes close the building: the truth's free space never reaches the grid's border.
     t = ground_truth(w, 0.05)
     assert not (t.free[0].any() or t.free[-1].any() or t.free[:, 0].any() or t.free[:, -1].any())
