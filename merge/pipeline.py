@@ -181,6 +181,10 @@ def _world_pose(robots, name: str, path: Path) -> Pose2:
     )
 
 
+class CanvasTooLargeError(MapValueError):
+    """The poses put the maps so far apart that their canvas is over the cell limit."""
+
+
 def place(
     grids: Sequence[OccupancyGrid], poses: Sequence[Pose2], *, max_cells: int = DEFAULT_MAX_CELLS
 ) -> tuple[GridSpec, list[OccupancyGrid], list[bool]]:
@@ -193,7 +197,7 @@ def place(
     h, w = canvas.shape
     if h * w > max_cells:
         width_m, height_m = canvas.size_m
-        raise MapValueError(
+        raise CanvasTooLargeError(
             f"the merged map would be {w:,} x {h:,} = {h * w:,} cells ({width_m:,.0f} x {height_m:,.0f} m), "
             f"over the limit of {max_cells:,}: do the transforms put the maps that far apart? "
             "(raise it with --max-cells)"

@@ -927,9 +927,20 @@ def world_from_yaml(path: str | Path) -> World:
         raise WorldError("the world has no walls", path=path)
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            return b.build(str(doc.get("name", path.stem)), None, source="yaml", **extra)
+            world = b.build(str(doc.get("name", path.stem)), None, source="yaml", **extra)
     except WorldError as exc:
         raise WorldError(exc.message, path=path) from None
+    _check_enclosed(world, path)
+    return world
+
+
+def _check_enclosed(world: World, path: Path) -> None:
+    """Refuse, naming the file, a world whose walls enclose no free space (robots would leave the map)."""
+    x0, y0, x1, y1 = world.bounds
+    resolution_m = max(DEFAULT_IMAGE_RESOLUTION_M, max(x1 - x0, y1 - y0) / 2000)  # at most ~4 M cells
+    occupied = world.rasterize(world.grid_spec(resolution_m))
+    if not largest_region(~occupied, off_border=True).any():
+        raise WorldError("the walls enclose no free space for the robots", path=path)
 
 
 def _yaml_section(doc: dict, key: str, valid: tuple[str, ...], path: Path) -> dict:

@@ -12,6 +12,7 @@ import typer
 from benchmarks.cli.app import JsonOpt, MaxCellsOpt, ResolutionOpt, app, emit_json, load_user_map
 from mapping import DEFAULT_MAX_CELLS, ConfigError, MapValueError, OutputError, Pose2, check_writable_dir
 from merge import DEFAULT_ESTIMATOR, DEFAULT_METHOD, DEFAULT_MIN_CONFIDENCE, ESTIMATORS, METHODS, RuleParams
+from merge.pipeline import CanvasTooLargeError
 
 
 @app.command()
@@ -101,20 +102,25 @@ def merge(
         truth_pose = run_map_to_world(transform, [str(maps[0])])[0].inverse()
     # Unique labels for the JSON, even when one file is given twice.
     names = [str(p) if [str(q) for q in maps].count(str(p)) == 1 else f"{p}#{k}" for k, p in enumerate(maps)]
-    result = merge_maps(
-        grids,
-        rule.id,
-        poses=poses,
-        estimate_alignment=estimate,
-        estimator=estimator,
-        min_confidence=min_confidence,
-        truth=truth_grid,
-        truth_pose=truth_pose,
-        params=params,
-        model=model,
-        names=names,
-        max_cells=max_cells,
-    )
+    try:
+        result = merge_maps(
+            grids,
+            rule.id,
+            poses=poses,
+            estimate_alignment=estimate,
+            estimator=estimator,
+            min_confidence=min_confidence,
+            truth=truth_grid,
+            truth_pose=truth_pose,
+            params=params,
+            model=model,
+            names=names,
+            max_cells=max_cells,
+        )
+    except CanvasTooLargeError as exc:  # the transform file put the maps there: name it
+        if transform is None:
+            raise
+        raise CanvasTooLargeError(exc.message, path=transform) from None
     if any(result.resampled):
         which = ", ".join(n for n, r in zip(names, result.resampled, strict=True) if r)
         warnings.warn(f"resampled to the finest resolution, {result.resolution_m:g} m: {which}", stacklevel=1)

@@ -5,8 +5,9 @@ Every map is first brought to the quality model's 0.05 m, class-aware, as the
 scorer does. The simulated maps come from one robot per run, mapping with the
 default mapper, at noise levels 0, 0.5 and 1, several evaluation seeds per
 ``-v1`` world; a run ends when the robot has mapped the place (the simulator's
-``stop_coverage``) or at its duration, as a mapping session does. The target, for every figure: the real maps' median lies between
-the smallest and the largest per-level median of the simulated maps.
+``stop_coverage``) or at its duration, as a mapping session does. The target,
+for every figure: the real maps' median lies between the smallest and the
+largest per-level median of the simulated maps.
 """
 
 from __future__ import annotations

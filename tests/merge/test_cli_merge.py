@@ -154,6 +154,7 @@ def test_different_resolutions_are_resampled_to_the_finest(tmp_path):
         ("missing_key", '{"x": 1, "y": 2}', "a pose must be"),
         ("nan", '{"x": 1, "y": 2, "yaw": NaN}', "finite"),
         ("too_many", '[{"x": 1, "y": 2, "yaw": 0}, {"x": 1, "y": 2, "yaw": 0}]', "2 pose(s) for 2 maps"),
+        ("far_apart", '{"x": 1e9, "y": 0, "yaw": 0}', "do the transforms put the maps that far apart"),
     ],
 )
 def test_bad_transform_files_exit_2(tmp_path, case, content, message):

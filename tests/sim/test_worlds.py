@@ -117,3 +117,12 @@ def test_too_many_robots_is_an_error():
 def test_world_needs_walls():
     with pytest.raises(WorldError):
         World("none", None, np.zeros((0, 4)), np.zeros(0))
+
+
+def test_yaml_world_that_encloses_nothing_names_its_file(tmp_path):
+    path = tmp_path / "open.yaml"
+    path.write_text("segments: [[0, 0, 4, 0], [4, 0, 4, 3]]\n")
+    with pytest.raises(WorldError) as exc:
+        world_from_yaml(path)
+    assert str(path) in str(exc.value) and "enclose no free space" in str(exc.value)
+    assert exc.value.exit_code == 2

@@ -55,7 +55,7 @@ def test_simulate_writes_the_run_and_a_recording(tmp_path, capsys):
         } <= names
     assert {"ground_truth.pgm", "ground_truth.yaml", "run.json"} <= names
     run_json = json.loads((out / "run.json").read_text())
-    assert run_json["world"] == {"id": "maze-v0", "seed": 0, "source": "procedural"}
+    assert run_json["world"] == {"id": "maze-v0", "seed": 0, "source": "procedural", "people": 0, "glass_panes": 0}
     assert "pymunk" in run_json["versions"] and len(run_json["robots"]) == 2
     # The recording: complete (renamed into place), readable, with the documented entities.
     assert rrd.exists() and not list(rrd.parent.glob(".*.tmp"))
@@ -106,7 +106,7 @@ def _err_line(err: str) -> str:
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (["--world", "nowhere-v9"], "valid: cave-v0, maze-v0, office-v0"),
+        (["--world", "nowhere-v9"], "valid: cave-v0, cave-v1, maze-v0, office-v0, office-v1"),
         (["--noise", "1.5"], "[0, 1]"),
         (["--noise", "-0.1"], "[0, 1]"),
         (["--noise", "0.1,0.2,0.3", "--robots", "2"], "3 levels for 2 robots"),
