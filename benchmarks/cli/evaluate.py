@@ -20,8 +20,10 @@ from benchmarks.eval.config import LOCALISATIONS, LabelStudyConfig, QualityEvalC
 
 eval_app = typer.Typer(
     name="eval",
-    help="Evaluation reports: map quality on held-out worlds, what the labels allow, SLAM on real logs.",
+    help="Evaluation reports: map quality on held-out worlds, what the labels allow, SLAM on real "
+    "logs, simulated maps against real ones.",
     no_args_is_help=True,
+    rich_markup_mode=None,
 )
 app.add_typer(eval_app)
 
