@@ -36,6 +36,12 @@ COLUMNS = (
     "psi_cells",
     "psi_m",
     "omega",
+    "coverage",
+    "estimator",
+    "merged",
+    "align_confidence",
+    "align_error_m",
+    "align_error_deg",
     "input_psi_masked_cells",
     "input_quality",
     "time_s",
@@ -138,8 +144,11 @@ class ResultStore:
 def _parse(row: dict) -> dict:
     """A row with its numbers parsed (raises on a damaged row)."""
     out = dict(row)
-    for k in ("psi_masked_cells", "psi_masked_m", "psi_cells", "psi_m", "omega", "time_s"):
+    for k in ("psi_masked_cells", "psi_masked_m", "psi_cells", "psi_m", "omega", "coverage", "time_s"):
         out[k] = float(row[k])
+    out["merged"] = bool(int(row["merged"]))
+    for k in ("align_confidence", "align_error_m", "align_error_deg"):
+        out[k] = tuple(float(v) for v in row[k].split(";")) if row[k] else ()
     out["index"] = int(row["index"])
     out["noise"] = tuple(float(v) for v in row["noise_levels"].split(";"))
     out["inputs_psi"] = tuple(float(v) for v in row["input_psi_masked_cells"].split(";"))

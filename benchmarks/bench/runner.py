@@ -16,11 +16,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from benchmarks.bench.executors import check_executor, run_all
-from benchmarks.bench.plots import plot_psi_vs_gap, plot_weighted_vs_oracle
-from benchmarks.bench.results import ResultStore, read_rows
 from benchmarks.bench.scenarios import expand, get_preset, get_scenario
-from benchmarks.bench.summary import summarise, to_markdown
-from benchmarks.bench.trial import load_snapshot, run_trial
 from mapping import ConfigError, atomic_write_bytes, check_writable_dir
 
 DEFAULT_OUT = Path("gridmerge-results")
@@ -73,6 +69,13 @@ def run_bench(
     total: Callable[[int], None] | None = None,
 ) -> BenchOutcome:
     """Run (or resume) a benchmark into ``out_dir``; every check happens before any work."""
+    # Here, not at the top: the CLI imports this module for BenchConfig's defaults, and the trial
+    # pulls in the simulator, the merge rules and the quality model.
+    from benchmarks.bench.plots import plot_psi_vs_gap, plot_weighted_vs_oracle
+    from benchmarks.bench.results import ResultStore, read_rows
+    from benchmarks.bench.summary import alignment_summary, summarise, to_markdown
+    from benchmarks.bench.trial import load_snapshot, run_trial
+
     check_executor(executor, address)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -110,10 +113,11 @@ def run_bench(
     summary = summarise(rows)
     header = (
         f"# gridmerge bench: preset `{cfg.preset}`, seed {cfg.seed}\n\n"
-        "ψ is the picture distance to the true map over the cells at least one input observed "
-        "(cells; lower is better). Transforms: " + ("estimated from the maps." if cfg.estimate else "true.")
+        "ψ is the picture distance to the true map over the cells at least one input observed, every "
+        "input placed where it truly was (cells; lower is better); coverage is the share of the true "
+        "free space the merge knows. Transforms: " + ("estimated from the maps." if cfg.estimate else "true.")
     )
-    md = to_markdown(summary, header=header)
+    md = to_markdown(summary, header=header, alignment=alignment_summary(rows))
     files = {"trials": store.csv_path, "summary": out_dir / "summary.md"}
     atomic_write_bytes(files["summary"], md.encode("utf-8"))
     files["plot_gap"] = plot_psi_vs_gap(rows, out_dir / "psi_vs_noise_gap.png")

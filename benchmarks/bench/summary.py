@@ -78,6 +78,7 @@ def summarise(rows: list[dict]) -> dict[str, list[dict]]:
                 "ci_lo": lo,
                 "ci_hi": hi,
                 "no_degradation": float((psi <= best_input + 1e-9).mean()),
+                "coverage": float(np.mean([methods[method][i]["coverage"] for i in trials])),
             }
             if naive is not None:
                 rec["delta_vs_naive"] = float(psi.mean() / naive.mean() - 1.0) if naive.mean() else math.nan
@@ -88,7 +89,45 @@ def summarise(rows: list[dict]) -> dict[str, list[dict]]:
     return out
 
 
-def to_markdown(summary: dict[str, list[dict]], *, header: str = "") -> str:
+#: An accepted alignment further than this from the true relative pose is a wrong merge.
+WRONG_ALIGNMENT_M, WRONG_ALIGNMENT_DEG = 0.15, 2.0
+
+
+def alignment_summary(rows: list[dict]) -> dict[str, dict]:
+    """Per scenario with estimated transforms: how often the team was merged, refused, or merged wrongly.
+
+    Counted per trial (a trial is merged only when every map is placed) and per
+    placed map; wrong is an accepted alignment beyond :data:`WRONG_ALIGNMENT_M`
+    or :data:`WRONG_ALIGNMENT_DEG` of the truth.
+    """
+    trials: dict[str, dict[int, dict]] = defaultdict(dict)
+    for row in rows:
+        if row["estimator"] != "true":
+            trials[row["scenario"]][row["index"]] = row
+    out = {}
+    for scenario in sorted(trials):
+        rs = list(trials[scenario].values())
+        wrong_map = [
+            [
+                m > WRONG_ALIGNMENT_M or d > WRONG_ALIGNMENT_DEG
+                for m, d in zip(r["align_error_m"], r["align_error_deg"], strict=True)
+            ]
+            for r in rs
+        ]
+        merged = [r["merged"] for r in rs]
+        maps = sum(len(w) for w in wrong_map)
+        out[scenario] = {
+            "estimator": rs[0]["estimator"],
+            "trials": len(rs),
+            "merged": sum(merged) / len(rs),
+            "refused": 1 - sum(merged) / len(rs),
+            "wrong_accepted": sum(m and any(w) for m, w in zip(merged, wrong_map, strict=True)) / len(rs),
+            "maps_correct": sum(not x for w in wrong_map for x in w) / max(1, maps),
+        }
+    return out
+
+
+def to_markdown(summary: dict[str, list[dict]], *, header: str = "", alignment: dict | None = None) -> str:
     """The tables as markdown (one per scenario)."""
     lines = [header.rstrip(), ""] if header else []
     for scenario, records in summary.items():
@@ -96,8 +135,9 @@ def to_markdown(summary: dict[str, list[dict]], *, header: str = "") -> str:
         lines += [
             f"### {scenario} ({n} trials)",
             "",
-            "| rule | mean ψ (cells) | 95 % CI | vs naive | wins vs naive | no-degradation | Wilcoxon p |",
-            "|---|---:|---:|---:|---:|---:|---:|",
+            "| rule | mean ψ (cells) | 95 % CI | vs naive | wins vs naive | no-degradation | Wilcoxon p "
+            "| coverage |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in records:
             vs = "—" if r["method"] == "naive" else f"{100 * r['delta_vs_naive']:+.1f} %"
@@ -105,7 +145,16 @@ def to_markdown(summary: dict[str, list[dict]], *, header: str = "") -> str:
             p = "—" if r["method"] == "naive" else f"{r['p_vs_naive']:.3g}"
             lines.append(
                 f"| {r['method']} | {r['psi_mean']:.3f} | [{r['ci_lo']:.3f}, {r['ci_hi']:.3f}] | {vs} | "
-                f"{win} | {100 * r['no_degradation']:.0f} % | {p} |"
+                f"{win} | {100 * r['no_degradation']:.0f} % | {p} | {100 * r['coverage']:.0f} % |"
             )
+        a = (alignment or {}).get(scenario)
+        if a is not None:
+            lines += [
+                "",
+                f"Alignment ({a['estimator']}, per trial): merged {100 * a['merged']:.0f} %, refused "
+                f"{100 * a['refused']:.0f} %, merged wrongly {100 * a['wrong_accepted']:.0f} % (an "
+                f"alignment beyond {WRONG_ALIGNMENT_M:g} m or {WRONG_ALIGNMENT_DEG:g}°); per map, within "
+                f"those bounds: {100 * a['maps_correct']:.0f} %.",
+            ]
         lines.append("")
     return "\n".join(lines)

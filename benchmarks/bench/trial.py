@@ -4,18 +4,23 @@ The inputs of every rule are the robots' maps warped onto the truth's grid
 with their true transforms (or, with ``estimate``, with the transforms
 estimated from the maps: robot 0's true transform anchors the team, as it
 would be anchored by any one known pose). Every merge and every input is judged
-by ψ against the truth *masked to the cells that at least one input observed*,
-so unexplored space does not swamp the differences between rules; the
-unmasked ψ and ω are recorded too.
+by ψ against the truth *masked to the cells that at least one input observed,
+every input placed by its true transform*, whether it was merged or not, so
+that unexplored space does not swamp the differences between rules and every
+estimator is judged on the same cells; the unmasked ψ, ω and ``coverage`` (the
+share of the truth's free cells the merge knows) are recorded too.
 
 With an estimated alignment that is refused (low confidence), the team is not
 merged: every rule's output is robot 0's map alone, which is what a careful
-system does, and ``omega`` records it honestly.
+system does. The row says so (``merged``), with each alignment's confidence and
+its error against the true relative pose, so a refusal can never pass for a
+good merge: its mask still holds every robot's cells, and its coverage is one robot's.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import time
 from pathlib import Path
 
@@ -25,8 +30,9 @@ import quality
 from benchmarks.bench.scenarios import TrialSpec
 from mapping import OccupancyGrid, Pose2, atomic_write_bytes, resample_onto
 from merge import (
+    DEFAULT_ESTIMATOR,
+    DEFAULT_MIN_CONFIDENCE,
     METHODS,
-    AlignmentRefused,
     RegionQuality,
     estimate_poses,
     get_rule,
@@ -37,18 +43,46 @@ from quality.metrics import acceptance_index, picture_distance
 from quality.score import heatmap_rgb
 from sim import SimConfig, run_simulation
 
+#: The benchmark's columns of alignment, for a trial with true transforms.
+TRUE_ALIGNMENT = {
+    "estimator": "true",
+    "merged": "1",
+    "align_confidence": "",
+    "align_error_m": "",
+    "align_error_deg": "",
+}
 
-def _inputs(sim, estimate: bool) -> tuple[list[OccupancyGrid], bool]:
-    """The robot maps on the truth's grid, and whether the team could be aligned."""
+
+def _inputs(sim, estimate: bool) -> tuple[list[OccupancyGrid], dict]:
+    """The robot maps on the truth's grid, and the row's alignment columns.
+
+    With ``estimate``, every map after the first is aligned (none refused on
+    the way, so each gets its confidence and error), and the team is merged
+    only when every alignment reaches :data:`merge.DEFAULT_MIN_CONFIDENCE`.
+    """
     if not estimate:
-        return [r.map_world for r in sim.robots], True
+        return [r.map_world for r in sim.robots], TRUE_ALIGNMENT
     own = [r.map for r in sim.robots]
-    try:
-        rel, _ = estimate_poses(own, names=[r.name for r in sim.robots])
-    except AlignmentRefused:
-        return [sim.robots[0].map_world], False
+    rel, alignments = estimate_poses(own, min_confidence=0.0, names=[r.name for r in sim.robots])
     anchor = sim.robots[0].map_to_world
-    return [resample_onto(g, sim.truth.spec, anchor.compose(p)) for g, p in zip(own, rel, strict=True)], True
+    errors = [
+        anchor.inverse().compose(r.map_to_world).inverse().compose(p)
+        for r, p in zip(sim.robots[1:], rel[1:], strict=True)
+    ]
+    confidences = [al.confidence for al in alignments[1:]]
+    merged = all(c >= DEFAULT_MIN_CONFIDENCE for c in confidences)
+    columns = {
+        "estimator": DEFAULT_ESTIMATOR,
+        "merged": str(int(merged)),
+        "align_confidence": ";".join(f"{c:.4f}" for c in confidences),
+        "align_error_m": ";".join(f"{math.hypot(e.x, e.y):.4f}" for e in errors),
+        "align_error_deg": ";".join(f"{abs(math.degrees(e.yaw)):.3f}" for e in errors),
+    }
+    if not merged:
+        return [sim.robots[0].map_world], columns
+    return [
+        resample_onto(g, sim.truth.spec, anchor.compose(p)) for g, p in zip(own, rel, strict=True)
+    ], columns
 
 
 def run_trial(spec: TrialSpec) -> list[dict]:
@@ -66,14 +100,16 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         )
     )
     truth = sim.truth
-    inputs, aligned = _inputs(sim, bool(spec.options.get("estimate")))
+    inputs, alignment = _inputs(sim, bool(spec.options.get("estimate")))
     # Every map is judged once, by the CNN and by the truth, and each rule takes what it uses.
     reports = [quality.score(g) for g in inputs]
     judged = {
         "estimated": RegionQuality([r.region for r in reports], [r.score for r in reports]),
         "true": region_qualities(inputs, "true", truth=truth),
     }
-    observed = np.logical_or.reduce([g.known for g in inputs])
+    # The mask of every estimator alike: what the robots observed, each placed where it truly was.
+    observed = np.logical_or.reduce([r.map_world.known for r in sim.robots])
+    truth_free = truth.free
     input_psi = [picture_distance(truth, g, mask=observed).psi_cells for g in inputs]
     t_common = time.perf_counter() - t0
 
@@ -103,6 +139,8 @@ def run_trial(spec: TrialSpec) -> list[dict]:
                 "psi_cells": repr(full.psi_cells),
                 "psi_m": repr(full.psi_m),
                 "omega": repr(acceptance_index(truth, grid)),
+                "coverage": repr(float((grid.known & truth_free).sum() / max(1, int(truth_free.sum())))),
+                **alignment,
                 "input_psi_masked_cells": ";".join(repr(v) for v in input_psi),
                 "input_quality": ";".join("" if r.score is None else repr(r.score) for r in reports),
                 "time_s": f"{t_common + time.perf_counter() - t1:.3f}",

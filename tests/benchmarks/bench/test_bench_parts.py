@@ -10,7 +10,8 @@ import pytest
 from benchmarks.bench.executors import check_executor, run_all
 from benchmarks.bench.results import COLUMNS, ResultStore, read_rows
 from benchmarks.bench.scenarios import expand, get_preset, get_scenario
-from benchmarks.bench.summary import bootstrap_ci, paired_p_value, summarise, to_markdown
+from benchmarks.bench.summary import alignment_summary, bootstrap_ci, paired_p_value, summarise, to_markdown
+from benchmarks.bench.trial import TRUE_ALIGNMENT
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import ConfigError
 
@@ -89,7 +90,7 @@ def test_ray_executor_agrees_with_local():
     assert dict(run_all(math.factorial, range(5), executor="ray", workers=2)) == local
 
 
-def _rows(index: int, psi: dict[str, float]) -> list[dict]:
+def _rows(index: int, psi: dict[str, float], alignment: dict | None = None) -> list[dict]:
     return [
         {
             "trial": f"s/w/{index}",
@@ -105,6 +106,8 @@ def _rows(index: int, psi: dict[str, float]) -> list[dict]:
             "psi_cells": v,
             "psi_m": v * 0.05,
             "omega": 0.9,
+            "coverage": 0.5,
+            **(alignment or TRUE_ALIGNMENT),
             "input_psi_masked_cells": "1.0;3.0",
             "input_quality": "0.8;0.3",
             "time_s": 0.1,
@@ -144,6 +147,35 @@ def test_summary_statistics(tmp_path):
     assert weighted["ci_lo"] <= weighted["psi_mean"] <= weighted["ci_hi"]
     md = to_markdown(summary)
     assert "| weighted | 1.350 |" in md and md == to_markdown(summarise(read_rows(tmp_path / "trials.csv")))
+
+
+def test_alignment_summary_counts_merges_refusals_and_wrong_merges(tmp_path):
+    store = ResultStore(tmp_path, {})
+    good = {
+        "estimator": "sweep-v0",
+        "merged": "1",
+        "align_confidence": "0.9",
+        "align_error_m": "0.02",
+        "align_error_deg": "0.3",
+    }
+    wrong = {**good, "align_error_m": "0.40"}
+    refused = {**good, "merged": "0", "align_confidence": "0.1", "align_error_deg": "30.0"}
+    for i, a in enumerate([good, good, wrong, refused]):
+        store.add_trial(_rows(i, ALL, a))
+    rows = read_rows(tmp_path / "trials.csv")
+    a = alignment_summary(rows)["s"]
+    assert a == {
+        "estimator": "sweep-v0",
+        "trials": 4,
+        "merged": 0.75,
+        "refused": 0.25,
+        "wrong_accepted": 0.25,
+        "maps_correct": 0.5,
+    }
+    md = to_markdown(summarise(rows), alignment=alignment_summary(rows))
+    assert "merged 75 %, refused 25 %, merged wrongly 25 %" in md and "| 50 % |" in md
+    # With true transforms there is nothing to count.
+    assert alignment_summary(read_rows(tmp_path / "trials.csv")[:0]) == {}
 
 
 def test_bootstrap_and_paired_test_edge_cases():

@@ -55,7 +55,13 @@ def test_simulate_writes_the_run_and_a_recording(tmp_path, capsys):
         } <= names
     assert {"ground_truth.pgm", "ground_truth.yaml", "run.json"} <= names
     run_json = json.loads((out / "run.json").read_text())
-    assert run_json["world"] == {"id": "maze-v0", "seed": 0, "source": "procedural", "people": 0, "glass_panes": 0}
+    assert run_json["world"] == {
+        "id": "maze-v0",
+        "seed": 0,
+        "source": "procedural",
+        "people": 0,
+        "glass_panes": 0,
+    }
     assert "pymunk" in run_json["versions"] and len(run_json["robots"]) == 2
     # The recording: complete (renamed into place), readable, with the documented entities.
     assert rrd.exists() and not list(rrd.parent.glob(".*.tmp"))
