@@ -305,3 +305,33 @@ def test_canvas_is_the_common_grid_or_the_union_at_the_finest_resolution():
     assert canvas_for([t, t], [ident, ident]) == turned
     assert canvas_for([t], [ident]) == turned  # a single map is its own canvas
     assert canvas_for([t, t], [ident, Pose2(0.0, 0.0, 0.1)]).origin.yaw == 0.0
+
+
+def test_sweep_lands_on_the_true_rotation_step_and_cell():
+    g = room((70, 90))
+    p = Pose2(0.35, -0.25, math.radians(30.0))
+    b = moved(g, p)
+    candidates = align._sweep(g, b, g.resolution_m)
+    true = p.inverse()
+    assert len(candidates) == align.SWEEP_CANDIDATES
+    score, best = candidates[0]
+    assert score == max(s for s, _ in candidates)
+    # The sweep's lattice holds the true turn exactly (30 steps of 1 degree) and its translation to a cell.
+    assert abs(wrap_angle(best.yaw - true.yaw)) < 1e-9
+    assert math.hypot(best.x - true.x, best.y - true.y) <= 1.5 * g.resolution_m
+    # Rotation peaks are at least 5 steps apart.
+    steps = [round(math.degrees(q.yaw)) % 360 for _, q in candidates]
+    assert all(min(abs(i - j), 360 - abs(i - j)) >= 5 for i in steps for j in steps if i != j)
+
+
+@pytest.mark.parametrize(
+    "offset", [Pose2(0.1, -0.08, math.radians(2.0)), Pose2(-0.06, 0.1, math.radians(-1.5))]
+)
+def test_refine_converges_from_a_nearby_pose(offset):
+    g = room((70, 90))
+    p = Pose2(0.4, -0.3, 0.5)
+    b = moved(g, p)
+    true = p.inverse()
+    got = align._refine(g, b, true.compose(offset))
+    assert abs(wrap_angle(got.yaw - true.yaw)) < math.radians(0.2)
+    assert math.hypot(got.x - true.x, got.y - true.y) < 0.3 * g.resolution_m
