@@ -8,7 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from mapping import GridSpec, MapValueError, OccupancyGrid, Pose2, resample_onto, union_canvas, wrap_angle
+from mapping import (
+    GridSpec,
+    MapValueError,
+    OccupancyGrid,
+    Pose2,
+    crop_unknown,
+    resample_onto,
+    union_canvas,
+    wrap_angle,
+)
 from merge import align
 from merge.align import (
     AMBIGUITY_MARGIN,
@@ -335,3 +344,21 @@ def test_refine_converges_from_a_nearby_pose(offset):
     got = align._refine(g, b, true.compose(offset))
     assert abs(wrap_angle(got.yaw - true.yaw)) < math.radians(0.2)
     assert math.hypot(got.x - true.x, got.y - true.y) < 0.3 * g.resolution_m
+
+
+def test_sweep_estimate_runs_a_pyramid_on_a_large_pair():
+    d = np.zeros((240, 300), int)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    d[80, 30:150] = d[170, 180:290] = 100
+    d[80:200, 150] = 100
+    d[140:160, 50:80] = d[30:45, 200:240] = 100
+    g = OccupancyGrid.from_trinary(d, 0.05)
+    p = Pose2(0.6, -0.4, 0.7)
+    b = moved(g, p)
+    al = estimate(g, b)
+    side = max(*crop_unknown(g, 2).shape, *crop_unknown(b, 2).shape)
+    # The coarse level brings the larger side to COARSE_MAX_SIDE cells, halved while above 1.5 cells.
+    assert al.details["levels_m"] == [pytest.approx(0.05 * side / align.COARSE_MAX_SIDE), 0.05]
+    true = p.inverse()
+    assert abs(wrap_angle(al.pose.yaw - true.yaw)) < math.radians(0.2)
+    assert math.hypot(al.pose.x - true.x, al.pose.y - true.y) < 0.05
