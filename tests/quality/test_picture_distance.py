@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from benchmarks.perf.psi import psi_scipy
-from mapping import GridMismatchError, OccupancyGrid
+from mapping import GridMismatchError, OccupancyGrid, Pose2
 from quality.metrics import acceptance_index, picture_distance
 
 
@@ -90,3 +90,14 @@ def test_matches_independent_distance_transform(a, data):
 def test_acceptance_index_is_one_for_identical_maps():
     g = OccupancyGrid.from_trinary(np.array([[0, 100, -1]]), 0.1)
     assert acceptance_index(g, g) == 1.0
+
+
+@pytest.mark.parametrize("shift_m", [0.5, 1e-6])
+def test_grids_with_different_origins_are_refused(shift_m):
+    lo = np.zeros((20, 20), np.float32)
+    lo[5] = 5.0
+    a = OccupancyGrid(lo, 0.05)
+    b = OccupancyGrid(lo, 0.05, Pose2(shift_m, 0.0, 0.0))
+    with pytest.raises(GridMismatchError, match="share one grid"):
+        picture_distance(a, b)
+    assert picture_distance(a, OccupancyGrid(lo, 0.05)).psi_cells == 0.0
