@@ -393,19 +393,6 @@ def _split(rng: np.random.Generator, total: float, lo: float, hi: float) -> list
     return cuts
 
 
-def _furnish(b: _Builder, rng: np.random.Generator, x0, y0, x1, y1, n_max=2, clearance=0.75) -> None:
-    """Put up to ``n_max`` tables or cabinets in a room, ``clearance`` metres from its walls."""
-    for _ in range(int(rng.integers(0, n_max + 1))):
-        w, h = float(rng.uniform(0.5, 1.4)), float(rng.uniform(0.4, 0.9))
-        if rng.random() < 0.5:
-            w, h = h, w
-        lx, hx = x0 + clearance + w / 2, x1 - clearance - w / 2
-        ly, hy = y0 + clearance + h / 2, y1 - clearance - h / 2
-        if lx >= hx or ly >= hy:
-            continue
-        b.box(float(rng.uniform(lx, hx)), float(rng.uniform(ly, hy)), w, h)
-
-
 # -- generators -----------------------------------------------------------------------
 Room = tuple[float, float, float, float]
 
