@@ -17,7 +17,7 @@ from benchmarks.cli.app import (
     load_user_map,
     progress_bar,
 )
-from benchmarks.data.fragments import FragmentsConfig
+from benchmarks.data.fragments import TRAINING_WORLDS, FragmentsConfig
 from mapping import DEFAULT_MAX_CELLS
 from quality.train import DEVICES, TrainConfig
 
@@ -44,7 +44,11 @@ def fragments(
         float, typer.Option("--duration", help="Simulated seconds per run.")
     ] = FragmentsConfig.duration_s,
     world: Annotated[
-        list[str] | None, typer.Option("--world", help="World id to use (repeatable; default: all).")
+        list[str] | None,
+        typer.Option(
+            "--world",
+            help=f"World id to use (repeatable; default: the clean worlds, {', '.join(TRAINING_WORLDS)}).",
+        ),
     ] = None,
     balance: Annotated[bool, typer.Option("--balance", help="Keep as many poor as good fragments.")] = False,
     source: Annotated[

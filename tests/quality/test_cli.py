@@ -85,8 +85,9 @@ def test_fragments_help_states_the_label_search_defaults(gm):
 
     text = " ".join(gm("fragments", "--help").stdout.replace("│", " ").split())
     # Each default is shown next to its option (they come from FragmentsConfig, which takes the labels').
-    assert re.search(rf"--max-shift [^-]*Label shift search[^-]*\[default: {MAX_SHIFT_CELLS}\]", text), text
-    assert re.search(rf"--max-turn [^-]*Label turn search[^-]*\[default: {MAX_TURN_DEG}\]", text), text
+    shift = rf"--max-shift [^-]*Label shift search[^-]*\[default: {MAX_SHIFT_CELLS}[;\]]"
+    assert re.search(shift, text), text
+    assert re.search(rf"--max-turn [^-]*Label turn search[^-]*\[default: {MAX_TURN_DEG}[;\]]", text), text
 
 
 def test_fragments_refuses_an_out_of_range_label_search(gm, tmp_path):
