@@ -17,6 +17,7 @@ paths and scans overlay in metres.
 Entity paths::
 
     world/geometry               wall segments and polygon outlines (static)
+    world/glass                  glass panes, in worlds that have them (static)
     world/truth                  the true map (static)
     robots/<name>/map            the robot's map as it grows, placed with its TRUE map->world transform
     robots/<name>/pose/true      the true position (a point per scan)
@@ -49,6 +50,7 @@ from mapping.io import grid_to_pixels
 SIM_TIMELINE = "sim_time"
 ROBOT_COLOURS = [(230, 60, 50), (40, 120, 230), (40, 170, 70), (230, 160, 20), (150, 70, 200), (20, 180, 180)]
 ODOM_COLOUR = (150, 150, 150)
+GLASS_COLOUR = (120, 200, 240)
 
 
 def _view(xy: np.ndarray) -> np.ndarray:
@@ -207,6 +209,9 @@ class SimRecorder:
         segs = [np.array([[x0, y0], [x1, y1]]) for x0, y0, x1, y1 in world.segments]
         segs += [np.concatenate([p, p[:1]]) for p in world.polygons]
         self.r.log_segments("world/geometry", segs, color=(90, 90, 90), radius_m=0.02, static=True)
+        if len(world.glass):
+            panes = [np.array([[x0, y0], [x1, y1]]) for x0, y0, x1, y1 in world.glass]
+            self.r.log_segments("world/glass", panes, color=GLASS_COLOUR, radius_m=0.03, static=True)
         self.r.log_grid("world/truth", truth, static=True, opacity=0.5)
 
     def _colour(self, k: int):

@@ -83,6 +83,33 @@ def test_simulate_writes_the_run_and_a_recording(tmp_path, capsys):
         assert check.returncode == 0, check.stderr
 
 
+def test_recording_of_a_lived_in_world_shows_its_glass(tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "run.rrd"
+    code, _, err = run_cli(
+        [
+            "simulate",
+            "--world",
+            "office-v1",
+            "--robots",
+            "1",
+            "--duration",
+            "3",
+            "--mapper",
+            "odometry-v0",
+            "--out",
+            str(tmp_path / "run"),
+            "--rrd",
+            str(rrd),
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    paths = {str(chunk.entity_path) for chunk in RrdReader(rrd).stream()}
+    assert {"/world/glass", "/world/geometry"} <= paths
+
+
 def test_recorder_leaves_nothing_on_failure(tmp_path):
     from benchmarks.bench.recording import Recorder
 
