@@ -67,6 +67,8 @@ COARSE_MAX_SIDE = 160
 SWEEP_STEP_RAD = math.radians(1.0)
 #: Rotation peaks of the sweep that are refined (besides the feature baseline's estimate).
 SWEEP_CANDIDATES = 6
+#: How many clearly different poses an estimate reports beside its answer.
+ALTERNATIVES = 3
 #: Refinement uses at most this many occupied cells of each map per pyramid level.
 MAX_POINTS = 12_000
 
@@ -433,10 +435,22 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid) -> Alignment:
     centre = b.cell_to_world(np.array(b.shape, np.float64) / 2)
     tol_m = max(5 * res, 0.02 * max(b.spec.size_m))
     # Ambiguity: how well the best clearly different pose explains the maps, relative to the best.
-    others = [c for _, p, c in refined[1:] if _distinct(best, p, centre, tol_m)]
+    distinct = [(p, c) for _, p, c in refined[1:] if _distinct(best, p, centre, tol_m)]
+    others = [c for _, c in distinct]
     ambiguity = max(others) / best_conf if others and best_conf > 0 else 0.0
     ver = verify(a, b, best, ambiguity=min(ambiguity, 1.0))
-    details = {**ver, "levels_m": levels, "candidates": len(candidates), "orb": feats}
+    # The clearly different poses, best explained first: what a user checks when an answer is ambiguous.
+    alternatives: list[dict] = []
+    for p, c in sorted(distinct, key=lambda pc: -pc[1]):
+        if all(_distinct(Pose2(q["x"], q["y"], q["yaw"]), p, centre, tol_m) for q in alternatives):
+            alternatives.append({"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": c})
+    details = {
+        **ver,
+        "levels_m": levels,
+        "candidates": len(candidates),
+        "orb": feats,
+        "alternatives": alternatives[:ALTERNATIVES],
+    }
     return Alignment(best, ver["confidence"], "sweep-v0", details)
 
 

@@ -209,6 +209,28 @@ def place(
     return canvas, aligned, resampled
 
 
+#: The overlay's colours (RGB) for maps 1, 2, ...; map 0 is drawn in grey beneath them.
+OVERLAY_COLOURS = ((230, 60, 50), (40, 120, 230), (40, 170, 70), (230, 160, 20), (150, 70, 200))
+
+
+def overlay_rgb(
+    grids: Sequence[OccupancyGrid], poses: Sequence[Pose2], *, max_cells: int = DEFAULT_MAX_CELLS
+) -> np.ndarray:
+    """``(H, W, 3)`` uint8 image (row 0 at the top) of the maps placed by ``poses`` in map 0's frame.
+
+    Map 0's free space is light grey and its walls dark grey; each other map's
+    walls are drawn over them in its colour, so that a wrong alignment shows as
+    walls of two colours side by side, and a right one as walls on walls.
+    """
+    _, placed, _ = place(grids, poses, max_cells=max_cells)
+    img = np.full((*placed[0].shape, 3), 255, np.uint8)
+    img[placed[0].free] = (225, 225, 225)
+    img[placed[0].occupied] = (90, 90, 90)
+    for k, g in enumerate(placed[1:]):
+        img[g.occupied] = OVERLAY_COLOURS[k % len(OVERLAY_COLOURS)]
+    return img[::-1].copy()
+
+
 def estimate_poses(
     grids: Sequence[OccupancyGrid],
     *,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from pathlib import Path
 from typing import Annotated
@@ -208,3 +209,101 @@ def _record(path: Path, names: list[str], grids, result) -> None:
                 f"merge/heatmaps/{k}", heatmap_rgb(g, quality.score(g).region), g, pose=pose, static=True
             )
         rec.log_grid("merge/merged", result.grid, static=True)
+
+
+@app.command()
+def align(
+    maps: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Two or more ROS map YAMLs; each after the first is placed in the first's frame."
+        ),
+    ],
+    estimator: Annotated[
+        str, typer.Option("--estimator", help=" | ".join(ESTIMATORS) + ".")
+    ] = DEFAULT_ESTIMATOR,
+    min_confidence: Annotated[
+        float,
+        typer.Option(
+            "--min-confidence", min=0.0, max=1.0, help="Accept an alignment at this confidence or more."
+        ),
+    ] = DEFAULT_MIN_CONFIDENCE,
+    overlay: Annotated[
+        Path | None,
+        typer.Option(
+            "--overlay", help="PNG of the maps placed over each other: map 0 grey, the others in colour."
+        ),
+    ] = None,
+    resolution: ResolutionOpt = None,
+    max_cells: MaxCellsOpt = DEFAULT_MAX_CELLS,
+    json_out: JsonOpt = False,
+) -> None:
+    """Estimate where each map lies in the first map's frame, with its confidence and its alternatives.
+
+    Each map after the first is aligned against the maps placed before it (as
+    `gridmerge merge --estimate` does). Prints each transform (x, y in metres,
+    yaw), its confidence, whether it is accepted (confidence >= --min-confidence)
+    and, for sweep-v0, the clearly different poses ranked after it. The overlay
+    is written either way, so that a refusal can be seen; exit code 3 when any
+    alignment is refused.
+    """
+    from mapping import atomic_write_bytes
+    from merge import AlignmentRefused, estimate_poses
+    from merge.pipeline import overlay_rgb
+
+    if len(maps) < 2:
+        raise ConfigError(f"align needs at least two maps, got {len(maps)}")
+    if estimator not in ESTIMATORS:
+        from mapping import unknown_name
+
+        raise ConfigError(unknown_name("estimator", estimator, ESTIMATORS))
+    if overlay is not None:
+        check_writable_dir(overlay.parent if str(overlay.parent) else ".")
+    grids = [load_user_map(p, resolution_m=resolution, max_cells=max_cells) for p in maps]
+    names = [str(p) for p in maps]
+    poses, alignments = estimate_poses(grids, estimator=estimator, min_confidence=0.0, names=names)
+    rows = [
+        {
+            "map": name,
+            "transform": {"x": p.x, "y": p.y, "yaw": p.yaw},
+            "confidence": al.confidence,
+            "accepted": al.confidence >= min_confidence,
+            "alternatives": al.details.get("alternatives", []),
+        }
+        for name, p, al in zip(names[1:], poses[1:], alignments[1:], strict=True)
+    ]
+    if overlay is not None:
+        import cv2
+
+        ok, png = cv2.imencode(
+            ".png", cv2.cvtColor(overlay_rgb(grids, poses, max_cells=max_cells), cv2.COLOR_RGB2BGR)
+        )
+        if not ok:
+            raise OutputError("could not encode the overlay PNG", path=overlay)
+        atomic_write_bytes(overlay, png.tobytes())
+    if json_out:
+        emit_json(
+            {"reference": names[0], "estimator": estimator, "min_confidence": min_confidence, "maps": rows}
+        )
+    else:
+        typer.echo(f"in the frame of {names[0]} ({estimator}, accepting confidence >= {min_confidence:g}):")
+        for r in rows:
+            t = r["transform"]
+            verdict = "accepted" if r["accepted"] else "REFUSED"
+            typer.echo(
+                f"  {r['map']}: x {t['x']:.3f} m, y {t['y']:.3f} m, yaw {math.degrees(t['yaw']):.2f} deg, "
+                f"confidence {r['confidence']:.3f}, {verdict}"
+            )
+            for k, alt in enumerate(r["alternatives"], start=1):
+                typer.echo(
+                    f"      alternative {k}: x {alt['x']:.3f} m, y {alt['y']:.3f} m, "
+                    f"yaw {math.degrees(alt['yaw']):.2f} deg, confidence {alt['confidence']:.3f}"
+                )
+        if overlay is not None:
+            typer.echo(f"  overlay: {overlay}")
+    refused = [r["map"] for r in rows if not r["accepted"]]
+    if refused:
+        raise AlignmentRefused(
+            f"alignment refused for {', '.join(refused)}: confidence below {min_confidence:g}; "
+            "give --transform to merge them"
+        )
