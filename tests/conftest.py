@@ -41,3 +41,25 @@ def run_cli(argv, capsys) -> tuple[int, str, str]:
         main(argv)
     out = capsys.readouterr()
     return exc.value.code or 0, out.out, out.err
+
+
+def room(shape=(60, 80), res=0.05):
+    """A test map: free space inside outer walls, with an L of inner walls and two boxes (no symmetry)."""
+    import numpy as np
+
+    from mapping import OccupancyGrid
+
+    d = np.zeros(shape, int)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    d[20, 10:45] = 100
+    d[20:50, 45] = 100
+    d[35:40, 15:22] = 100
+    d[8:12, 60:70] = 100
+    return OccupancyGrid.from_trinary(d, res)
+
+
+def moved(g, p):
+    """``g`` as seen from a frame at ``p``: resampled onto a canvas that holds it all."""
+    from mapping import resample_onto, union_canvas
+
+    return resample_onto(g, union_canvas([g.spec], [p]), p)

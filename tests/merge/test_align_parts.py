@@ -14,7 +14,6 @@ from mapping import (
     OccupancyGrid,
     Pose2,
     crop_unknown,
-    resample_onto,
     union_canvas,
     wrap_angle,
 )
@@ -36,21 +35,7 @@ from merge.align import (
     overlap_agreement,
     verify,
 )
-
-
-def room(shape=(60, 80), res=0.05) -> OccupancyGrid:
-    """Free space inside outer walls, with an L of inner walls and two boxes: no symmetry."""
-    d = np.zeros(shape, int)
-    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
-    d[20, 10:45] = 100
-    d[20:50, 45] = 100
-    d[35:40, 15:22] = 100
-    d[8:12, 60:70] = 100
-    return OccupancyGrid.from_trinary(d, res)
-
-
-def moved(g: OccupancyGrid, p: Pose2) -> OccupancyGrid:
-    return resample_onto(g, union_canvas([g.spec], [p]), p)
+from tests.conftest import moved, room
 
 
 def test_documented_thresholds():

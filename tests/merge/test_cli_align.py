@@ -6,28 +6,17 @@ import json
 import math
 
 import cv2
-import numpy as np
 
-from mapping import OccupancyGrid, Pose2, resample_onto, union_canvas, wrap_angle, write_map
+from mapping import Pose2, wrap_angle, write_map
 from merge.align import ALTERNATIVES
-from tests.conftest import run_cli
-
-
-def _room(shape=(70, 90)) -> OccupancyGrid:
-    d = np.zeros(shape, int)
-    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
-    d[20, 10:45] = 100
-    d[20:50, 45] = 100
-    d[35:40, 15:22] = 100
-    d[8:12, 60:70] = 100
-    return OccupancyGrid.from_trinary(d, 0.05)
+from tests.conftest import moved, room, run_cli
 
 
 def _pair(tmp_path, p: Pose2):
-    g = _room()
+    g = room((70, 90))
     a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
     write_map(g, a)
-    write_map(resample_onto(g, union_canvas([g.spec], [p]), p), b)
+    write_map(moved(g, p), b)
     return a, b
 
 
@@ -52,7 +41,7 @@ def test_align_prints_the_transform_its_confidence_and_alternatives(tmp_path, ca
     img = cv2.imread(str(overlay))
     assert img is not None and (img == (50, 60, 230)).all(axis=-1).sum() > 100  # map 1's walls, in BGR
     # Halves of one map that do not overlap: refused, exit 3, the JSON printed and the overlay drawn.
-    g = _room()
+    g = room((70, 90))
     left, right = g.logodds.copy(), g.logodds.copy()
     left[:, 40:], right[:, :50] = 0.0, 0.0
     write_map(g.with_logodds(left), tmp_path / "left.yaml")
@@ -76,9 +65,9 @@ def test_align_prints_the_transform_its_confidence_and_alternatives(tmp_path, ca
 def test_three_maps_are_each_placed_in_the_first_frame(tmp_path, capsys):
     a, b = _pair(tmp_path, Pose2(0.4, -0.3, 0.5))
     c = tmp_path / "c.yaml"
-    g = _room()
+    g = room((70, 90))
     q = Pose2(-0.2, 0.25, -0.3)
-    write_map(resample_onto(g, union_canvas([g.spec], [q]), q), c)
+    write_map(moved(g, q), c)
     code, out, err = run_cli(["align", str(a), str(b), str(c)], capsys)
     assert code == 0, err
     assert out.count("accepted") == 2 and str(b) in out and str(c) in out
