@@ -11,7 +11,16 @@ from typing import Annotated
 import typer
 
 from benchmarks.cli.app import JsonOpt, MaxCellsOpt, ResolutionOpt, app, emit_json, load_user_map
-from mapping import DEFAULT_MAX_CELLS, ConfigError, MapValueError, OutputError, Pose2, check_writable_dir
+from mapping import (
+    DEFAULT_MAX_CELLS,
+    ConfigError,
+    MapValueError,
+    OutputError,
+    Pose2,
+    atomic_write_bytes,
+    check_writable_dir,
+    unknown_name,
+)
 from merge import DEFAULT_ESTIMATOR, DEFAULT_METHOD, DEFAULT_MIN_CONFIDENCE, ESTIMATORS, METHODS, RuleParams
 from merge.pipeline import CanvasTooLargeError
 
@@ -247,15 +256,12 @@ def align(
     is written either way, so that a refusal can be seen; exit code 3 when any
     alignment is refused.
     """
-    from mapping import atomic_write_bytes
     from merge import AlignmentRefused, estimate_poses
     from merge.pipeline import overlay_rgb
 
     if len(maps) < 2:
         raise ConfigError(f"align needs at least two maps, got {len(maps)}")
     if estimator not in ESTIMATORS:
-        from mapping import unknown_name
-
         raise ConfigError(unknown_name("estimator", estimator, ESTIMATORS))
     if overlay is not None:
         check_writable_dir(overlay.parent if str(overlay.parent) else ".")

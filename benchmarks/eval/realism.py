@@ -181,8 +181,8 @@ def side_by_side_png(sims: list[dict], real: list[dict], config: RealismConfig) 
     """A simulated map (the first world, the middle level) beside a real one, same scale."""
     plt = pyplot()
     mid = config.levels[len(config.levels) // 2]
-    shown = [(f"simulated: {r['world']}, level {r['level']:g}, {r['mapper']}", r["_grid"]) for r in sims]
-    shown = [next(s for s, r in zip(shown, sims, strict=True) if r["level"] == mid)]
+    sim = next(r for r in sims if r["level"] == mid)
+    shown = [(f"simulated: {sim['world']}, level {sim['level']:g}, {sim['mapper']}", sim["_grid"])]
     match = [r for r in real if r["name"] == PICTURE_REAL] or real[:1]
     shown += [(f"real: {r['name']}", r["_grid"]) for r in match]
     fig, axes = plt.subplots(1, len(shown), figsize=(6 * len(shown), 5))
