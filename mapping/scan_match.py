@@ -7,9 +7,9 @@ Robotics (6.4). A pose's score is the mean field value under the scan's end
 points. The search tries every turn in a window and every whole-cell shift in
 a window around a prior pose (Olson's correlative matching), as Cartographer's
 local matcher does; :func:`correlative_search` gets the same best pose as the
-brute-force :func:`correlative_search_reference` with branch and bound over a
-coarse level of the field whose cells hold the maximum of the fine cells they
-cover (an upper bound, so no better pose is ever pruned). The winner is then
+brute-force :func:`correlative_search_reference` with multi-level branch and
+bound over fields whose cells hold the maximum of the fine cells they cover
+(upper bounds, so no better pose is ever pruned). The winner is then
 refined off the lattice by Gauss-Newton on the bilinearly interpolated field,
 as Hector SLAM does. Points are ``(N, 2)`` arrays in the robot frame, metres.
 """
@@ -167,6 +167,29 @@ def correlative_search_reference(
     )
 
 
+#: The branch and bound's coarsest blocks are at most ``2**TOP_LEVEL`` cells a side (fastest on office scans).
+TOP_LEVEL = 4
+
+
+def _pyramid(padded: np.ndarray, levels: int) -> list[np.ndarray]:
+    """Per level ``l``, ``upper[l][r, c]`` = the maximum of ``padded[r : r + 2**l, c : c + 2**l]``.
+
+    float32 holds the field's whole-number counts exactly (they are below 2**24);
+    cells past the array's end count as 0.
+    """
+    base = padded.astype(np.float32)
+    return [base] + [
+        cv2.dilate(
+            base,
+            np.ones((1 << level, 1 << level), np.uint8),
+            anchor=(0, 0),
+            borderType=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+        for level in range(1, levels + 1)
+    ]
+
+
 def correlative_search(
     field: LikelihoodField,
     points: np.ndarray,
@@ -175,63 +198,76 @@ def correlative_search(
     xy_window_m: float,
     turn_window_rad: float,
     turn_step_rad: float,
-    block_cells: int | None = None,
 ) -> Match:
     """The best turn and whole-cell shift in the windows, by branch and bound (same result as the reference).
 
-    Shifts are grouped in ``block_cells`` x ``block_cells`` blocks (by default a
-    quarter of the window's side, at least 4: measured fastest on office scans). A block's
-    bound scores the points on a field whose cells hold the maximum over the
-    block's shifts, so it is never below any shift in it. Blocks are opened
-    best bound first, a batch at a time, until no unopened bound can beat
-    the best score found; ties go to the reference's order (turn, row, column).
+    Multi-level branch and bound, as in Cartographer's loop closure (Hess et al.
+    2016), swept a level at a time so that each level is one vectorised
+    gather. A node is a turn and a ``2**l`` x ``2**l`` block of shifts; its bound
+    scores the points on a field whose cells hold the maximum over the block's
+    shifts (:func:`_pyramid`), so it is never below any shift in it. A greedy
+    descent from the best node of each level gives a real score to prune
+    against; a node survives only if its bound beats the best score found, or
+    ties it and could hold a pose earlier in the reference's order (turn, row,
+    column), which is how ties are broken.
     """
     res = field.spec.resolution_m
     k = int(math.floor(xy_window_m / res + 1e-9))
-    f = max(1, int(block_cells)) if block_cells is not None else max(4, (2 * k + 1) // 4)
-    turns = _turns(turn_window_rad, turn_step_rad)
-    rc, padded = _lattice(field, points, prior, turns, k + f)
     n_side = 2 * k + 1
-    n_blocks = -(-n_side // f)
-    # upper[r, c] = max of padded[r : r + f, c : c + f] (a forward window; cv2.dilate centres its kernel).
-    upper = cv2.dilate(
-        padded.astype(np.float32),
-        np.ones((f, f), np.uint8),
-        anchor=(0, 0),
-        borderType=cv2.BORDER_CONSTANT,
-        borderValue=0,
-    ).astype(np.int32)  # exact: whole numbers below 2**24
-    starts = -k + f * np.arange(n_blocks)  # first shift of each block
-    rows = rc[:, None, None, :, 0] + starts[None, :, None, None]
-    cols = rc[:, None, None, :, 1] + starts[None, None, :, None]
-    bounds = upper[rows, cols].sum(axis=-1).ravel()  # (T * B * B,)
-    order = np.argsort(-bounds, kind="stable")
-    best_score, best_key = -np.inf, None
-    offsets = np.arange(f)
-    batch = max(4, len(order) // 64)
-    for lo in range(0, len(order), batch):
-        chosen = order[lo : lo + batch]
-        if bounds[chosen[0]] < best_score:
+    levels = min(max(0, (n_side - 1).bit_length() - 2), TOP_LEVEL)  # top blocks: a quarter of a side at most
+    turns = _turns(turn_window_rad, turn_step_rad)
+    rc, padded = _lattice(field, points, prior, turns, k + (1 << levels))
+    upper = _pyramid(padded, levels)
+    rows, cols = rc[..., 0], rc[..., 1]  # (T, N)
+
+    def bounds(level: int, t: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return upper[level][rows[t] + i[:, None], cols[t] + j[:, None]].sum(axis=-1, dtype=np.float64)
+
+    def key(t: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        return (t * n_side + (i + k)) * n_side + (j + k)  # the first pose of a node, in the reference's order
+
+    def children(level: int, t: np.ndarray, i: np.ndarray, j: np.ndarray):
+        h = 1 << (level - 1)
+        ct = np.repeat(t, 4)
+        ci = (i[:, None] + np.array([0, 0, h, h])).ravel()
+        cj = (j[:, None] + np.array([0, h, 0, h])).ravel()
+        inside = (ci <= k) & (cj <= k)
+        return ct[inside], ci[inside], cj[inside]
+
+    def first_best(b: np.ndarray, keys: np.ndarray) -> int:
+        top = np.flatnonzero(b == b.max())
+        return int(top[np.argmin(keys[top])])
+
+    def descend(level: int, t: int, i: int, j: int) -> tuple[float, int]:
+        """Greedy: the best child, down to a single pose; returns its score and key."""
+        node = (np.array([t]), np.array([i]), np.array([j]))
+        for lv in range(level, 0, -1):
+            node = children(lv, *node)
+            n = first_best(bounds(lv - 1, *node), key(*node))
+            node = tuple(a[n : n + 1] for a in node)
+        return float(bounds(0, *node)[0]), int(key(*node)[0])
+
+    starts = -k + (1 << levels) * np.arange(-(-n_side >> levels))  # the top nodes' first shifts
+    t, i, j = (a.ravel() for a in np.meshgrid(np.arange(len(turns)), starts, starts, indexing="ij"))
+    b = bounds(levels, t, i, j)
+    best_score, best_key = -1.0, -1
+    for level in range(levels, -1, -1):
+        keys = key(t, i, j)
+        n = first_best(b, keys)
+        score, cand = descend(level, int(t[n]), int(i[n]), int(j[n]))
+        if score > best_score or (score == best_score and cand < best_key):
+            best_score, best_key = score, cand
+        if level == 0:  # single poses, whose bounds are their scores: the descent took the best
             break
-        t, bi, bj = np.unravel_index(chosen, (len(turns), n_blocks, n_blocks))
-        di = starts[bi][:, None] + offsets[None, :]  # (C, f)
-        dj = starts[bj][:, None] + offsets[None, :]
-        valid = (di[:, :, None] <= k) & (dj[:, None, :] <= k)  # (C, f, f)
-        r = rc[t][:, None, None, :, 0] + di[:, :, None, None]  # (C, f, 1, N)
-        c = rc[t][:, None, None, :, 1] + dj[:, None, :, None]  # (C, 1, f, N)
-        s = np.where(valid, padded[r, c].sum(axis=-1), -np.inf)  # (C, f, f)
-        # The reference's order: flat index over (turn, row shift, column shift).
-        key = (t[:, None, None] * n_side + (di[:, :, None] + k)) * n_side + (dj[:, None, :] + k)
-        top = s.max()
-        if top > best_score or (top == best_score and best_key is not None):
-            tied = s == top
-            cand = int(key[tied].min())
-            if top > best_score or cand < best_key:
-                best_score, best_key = float(top), cand
-    t, i, j = np.unravel_index(best_key, (len(turns), n_side, n_side))
-    return Match(
-        _pose(prior, float(turns[t]), int(i) - k, int(j) - k, res), best_score / (FIELD_UNITS * len(points))
-    )
+        keep = (b > best_score) | ((b == best_score) & (keys < best_key))
+        t, i, j = t[keep], i[keep], j[keep]
+        if not len(t):
+            break
+        t, i, j = children(level, t, i, j)
+        b = bounds(level - 1, t, i, j)
+    tt, ii, jj = np.unravel_index(best_key, (len(turns), n_side, n_side))
+    pose = _pose(prior, float(turns[tt]), int(ii) - k, int(jj) - k, res)
+    return Match(pose, best_score / (FIELD_UNITS * len(points)))
 
 
 def refine(field: LikelihoodField, points: np.ndarray, start: Pose2, *, iterations: int) -> Match:

@@ -159,7 +159,6 @@ def rigid_fit_inlier_share(
         xy_window_m=xy_window_m,
         turn_window_rad=np.radians(turn_window_deg),
         turn_step_rad=np.radians(0.5),
-        block_cells=8,
     )
     fit = refine(field, sample, best.pose, iterations=10).pose
     d = pose.inverse().compose(fit)

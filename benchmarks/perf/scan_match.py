@@ -2,8 +2,8 @@
 
 ``python -m benchmarks.perf.scan_match --json``. A scan of the office world
 (360 beams, cast with the raster laser from a start pose, thinned to 120 points as
-the SLAM does) is searched for about a prior 0.25 m and 6° off, in the SLAM's
-level-0 window (±0.3 m, ±8° at 0.5°) and in the loop-closure window (±1 m, ±12° at 1°), on the
+the SLAM does) is searched for about a prior 0.25 m and 6° off, in the windows of
+:class:`mapping.slam.SlamConfig`'s defaults (the front end's and the loop closure's), on the
 likelihood field of the map made from that scan. Both searches must return the same pose.
 """
 
@@ -16,6 +16,7 @@ import numpy as np
 from benchmarks.perf.common import best_time_s, parser, report
 from mapping import GridSpec, OccupancyGrid, Pose2, integrate_scan
 from mapping.scan_match import LikelihoodField, correlative_search, correlative_search_reference
+from mapping.slam import SlamConfig
 from sim import LaserConfig, RasterCaster, make_world, sample_starts
 
 
@@ -37,10 +38,15 @@ def main() -> None:
     hit = hit[np.linspace(0, len(hit) - 1, 120).round().astype(int)]
     points = np.stack([ranges[hit] * np.cos(angles[hit]), ranges[hit] * np.sin(angles[hit])], -1)
     prior = Pose2(start.x + 0.2, start.y - 0.15, start.yaw + math.radians(6))
+    c = SlamConfig()
     windows = {
-        "front_end": dict(xy_window_m=0.3, turn_window_rad=math.radians(8), turn_step_rad=math.radians(0.5)),
+        "front_end": dict(
+            xy_window_m=c.search_xy_m, turn_window_rad=c.search_turn_rad, turn_step_rad=c.turn_step_rad
+        ),
         "loop_closure": dict(
-            xy_window_m=1.0, turn_window_rad=math.radians(12), turn_step_rad=math.radians(1)
+            xy_window_m=c.loop_search_xy_m,
+            turn_window_rad=c.loop_search_turn_rad,
+            turn_step_rad=c.loop_turn_step_rad,
         ),
     }
     rows = {}

@@ -36,11 +36,13 @@ def test_branch_and_bound_finds_the_reference_best_pose(seed):
     field = _random_field(rng)
     points = rng.uniform(-3.0, 3.0, (80, 2))
     prior = Pose2(4.0 + rng.uniform(-0.5, 0.5), 4.0 + rng.uniform(-0.5, 0.5), rng.uniform(-math.pi, math.pi))
-    kw = dict(xy_window_m=0.4, turn_window_rad=math.radians(6), turn_step_rad=math.radians(1))
-    ref = correlative_search_reference(field, points, prior, **kw)
-    for block in (1, 3, 4, 7):
-        fast = correlative_search(field, points, prior, block_cells=block, **kw)
-        assert fast.pose == ref.pose and fast.score == pytest.approx(ref.score)
+    if seed % 2:  # points on a 0.1 m lattice: many poses tie, and ties must go the reference's way
+        points = np.round(points, 1)
+    for xy_m in (0.0, 0.1, 0.4, 1.3):  # 1, 5, 17 and 53 shifts a side: zero to four levels of blocks
+        kw = dict(xy_window_m=xy_m, turn_window_rad=math.radians(6), turn_step_rad=math.radians(1))
+        ref = correlative_search_reference(field, points, prior, **kw)
+        fast = correlative_search(field, points, prior, **kw)
+        assert fast.pose == ref.pose and fast.score == ref.score
 
 
 def test_points_off_the_field_score_zero_not_garbage():
