@@ -234,13 +234,19 @@ class Slam:
         )
 
     def _render(self) -> None:
-        """Both maps again from their keyframes at their current poses (after the graph moved them)."""
+        """Both maps again from their keyframes at their current poses (after the graph moved them).
+
+        The old map's keyframes are the first ones of the whole map, and
+        integration is cellwise, so the whole map starts as a copy of the old one:
+        the same additions in the same order, at half the cost.
+        """
         for m in self._maps.values():
             m[:] = 0.0
-        for n, kf in enumerate(self.keyframes):
+        for kf in self.keyframes[: self._old_upto]:
+            self._insert(kf, "old")  # may grow both maps, as inserting into both would
+        self._maps["all"][:] = self._maps["old"]
+        for kf in self.keyframes[self._old_upto :]:
             self._insert(kf)
-            if n < self._old_upto:
-                self._insert(kf, "old")
 
     def _points(self, kf: _Keyframe) -> np.ndarray:
         """The scan's hits as ``(N, 2)`` points in the robot frame, thinned evenly to ``max_points``."""
