@@ -61,11 +61,12 @@ class LikelihoodField:
         d_cells = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         step_m = spec.resolution_m / DISTANCE_STEPS
         n = int(math.ceil(5 * sigma_m / step_m)) + 1  # beyond 5 sigma the field is 0 (< 4e-6)
-        table = np.array(
-            [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)] + [0.0], np.float32
-        )
+        table = [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)] + [0.0]
+        if n < 255:  # steps fit a byte: OpenCV rounds (half to even, as np.rint), clips and looks up
+            q = cv2.min(cv2.convertScaleAbs(d_cells, alpha=DISTANCE_STEPS), n)
+            return cls(cv2.LUT(q, np.array(table + [0.0] * (255 - n), np.float32)), spec)
         q = np.minimum(np.rint(d_cells * DISTANCE_STEPS), n).astype(np.int32)
-        return cls(table[q], spec)
+        return cls(np.array(table, np.float32)[q], spec)
 
     def counts(self) -> np.ndarray:
         """The field in whole units of 1/:data:`FIELD_UNITS` (int32), for the correlative search.
@@ -142,6 +143,23 @@ def _pose(prior: Pose2, turn: float, di: int, dj: int, res: float) -> Pose2:
     return Pose2(prior.x + dj * res, prior.y + di * res, float(math.remainder(prior.yaw + turn, 2 * math.pi)))
 
 
+def _motion_costs(motion_cost: float, n_points: int, k: int, n_turns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-number costs, in the searches' summed units, of a shift's and a turn's distance from the prior.
+
+    ``cost(turn, di, dj) = shift[di] + shift[dj] + turn_cost[turn]``: ``motion_cost``
+    times the squared shift and turn, each as a share of its window (so a pose in
+    the window's corner costs ``3 * motion_cost`` of the mean field). As in
+    Cartographer's real-time correlative matcher, this keeps a scan that fits
+    equally well along a corridor at the prior instead of at a window edge.
+    Index ``di + k`` of ``shift`` is shift ``di``; ``turn_cost`` is per turn index.
+    """
+    scale = motion_cost * FIELD_UNITS * n_points
+    half = (n_turns - 1) // 2
+    shift = np.rint(scale * (np.arange(-k, k + 1) / max(k, 1)) ** 2)
+    turn = np.rint(scale * ((np.arange(n_turns) - half) / max(half, 1)) ** 2)
+    return shift, turn
+
+
 def correlative_search_reference(
     field: LikelihoodField,
     points: np.ndarray,
@@ -150,6 +168,7 @@ def correlative_search_reference(
     xy_window_m: float,
     turn_window_rad: float,
     turn_step_rad: float,
+    motion_cost: float = 0.0,
 ) -> Match:
     """Every turn and every whole-cell shift in the windows, scored in full (the reference)."""
     res = field.spec.resolution_m
@@ -160,7 +179,9 @@ def correlative_search_reference(
     rows = rc[:, None, None, :, 0] + shifts[None, :, None, None]  # (T, S, 1, N)
     cols = rc[:, None, None, :, 1] + shifts[None, None, :, None]  # (T, 1, S, N)
     scores = padded[rows, cols].sum(axis=-1)  # (T, S, S)
-    t, i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
+    shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
+    cost = turn_cost[:, None, None] + shift_cost[None, :, None] + shift_cost[None, None, :]
+    t, i, j = np.unravel_index(int(np.argmax(scores - cost)), scores.shape)
     return Match(
         _pose(prior, float(turns[t]), int(shifts[i]), int(shifts[j]), res),
         float(scores[t, i, j]) / (FIELD_UNITS * len(points)),
@@ -198,6 +219,7 @@ def correlative_search(
     xy_window_m: float,
     turn_window_rad: float,
     turn_step_rad: float,
+    motion_cost: float = 0.0,
 ) -> Match:
     """The best turn and whole-cell shift in the windows, by branch and bound (same result as the reference).
 
@@ -209,7 +231,9 @@ def correlative_search(
     descent from the best node of each level gives a real score to prune
     against; a node survives only if its bound beats the best score found, or
     ties it and could hold a pose earlier in the reference's order (turn, row,
-    column), which is how ties are broken.
+    column), which is how ties are broken. With a ``motion_cost``
+    (:func:`_motion_costs`) a pose's value is its score less its cost, and a
+    node's bound less the smallest cost of any pose in it.
     """
     res = field.spec.resolution_m
     k = int(math.floor(xy_window_m / res + 1e-9))
@@ -219,9 +243,16 @@ def correlative_search(
     rc, padded = _lattice(field, points, prior, turns, k + (1 << levels))
     upper = _pyramid(padded, levels)
     rows, cols = rc[..., 0], rc[..., 1]  # (T, N)
+    shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
+
+    def least_cost(level: int, first: np.ndarray) -> np.ndarray:
+        """The smallest shift cost in ``[first, first + 2**level)``: at the shift nearest 0."""
+        nearest = np.clip(0, first, np.minimum(first + (1 << level) - 1, k))
+        return shift_cost[nearest + k]
 
     def bounds(level: int, t: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        return upper[level][rows[t] + i[:, None], cols[t] + j[:, None]].sum(axis=-1, dtype=np.float64)
+        raw = upper[level][rows[t] + i[:, None], cols[t] + j[:, None]].sum(axis=-1, dtype=np.float64)
+        return raw - turn_cost[t] - least_cost(level, i) - least_cost(level, j)
 
     def key(t: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         return (t * n_side + (i + k)) * n_side + (j + k)  # the first pose of a node, in the reference's order
@@ -266,12 +297,21 @@ def correlative_search(
         t, i, j = children(level, t, i, j)
         b = bounds(level - 1, t, i, j)
     tt, ii, jj = np.unravel_index(best_key, (len(turns), n_side, n_side))
+    best_score += turn_cost[tt] + shift_cost[ii] + shift_cost[jj]  # the score without its cost
     pose = _pose(prior, float(turns[tt]), int(ii) - k, int(jj) - k, res)
     return Match(pose, best_score / (FIELD_UNITS * len(points)))
 
 
-def refine(field: LikelihoodField, points: np.ndarray, start: Pose2, *, iterations: int) -> Match:
-    """Gauss-Newton on ``sum (1 - F(p))²`` over (x, y, θ), from ``start``; keeps the best score seen."""
+def refine(
+    field: LikelihoodField, points: np.ndarray, start: Pose2, *, iterations: int, prior_weight: float = 0.0
+) -> Match:
+    """Gauss-Newton on ``sum (1 - F(p))²`` over (x, y, θ), from ``start``; keeps the best score seen.
+
+    ``prior_weight`` adds ``N * prior_weight * |pose - start|²`` (metres and
+    radians), as Cartographer's Ceres matcher ties its pose to the correlative
+    search's: along a corridor, where the walls do not fix the position, the
+    step stays put instead of following the field's noise.
+    """
 
     def score_at(pose: Pose2) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
@@ -287,8 +327,11 @@ def refine(field: LikelihoodField, points: np.ndarray, start: Pose2, *, iteratio
     pose = start
     for _ in range(iterations):
         jac = np.column_stack([grad[:, 0], grad[:, 1], (grad * d_theta).sum(axis=1)])  # d F / d (x, y, θ)
-        hess = jac.T @ jac + 1e-6 * np.eye(3)
-        step = np.linalg.solve(hess, jac.T @ (1.0 - val))
+        hess = jac.T @ jac + (1e-6 + prior_weight * len(points)) * np.eye(3)
+        pull = (
+            prior_weight * len(points) * np.array([pose.x - start.x, pose.y - start.y, pose.yaw - start.yaw])
+        )
+        step = np.linalg.solve(hess, jac.T @ (1.0 - val) - pull)
         if not np.all(np.isfinite(step)) or np.abs(step).max() < 1e-6:
             break
         pose = Pose2(

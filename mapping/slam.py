@@ -63,6 +63,10 @@ class SlamConfig:
     turn_step_rad: float = math.radians(0.5)
     refine_iterations: int = 10
     min_match_score: float = 0.35
+    #: What a pose at the window's edge pays, as a share of the mean field (see ``correlative_search``).
+    motion_cost: float = 0.0
+    #: Pull of the refinement towards the searched pose, per point (:func:`mapping.scan_match.refine`).
+    refine_prior_weight: float = 0.0
     # back end
     loop_closure: bool = True
     submap_keyframes: int = 20
@@ -91,7 +95,14 @@ class SlamConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {name}={v!r}")
-        for name in ("search_xy_m", "search_turn_rad", "loop_search_xy_m", "loop_search_turn_rad"):
+        for name in (
+            "search_xy_m",
+            "search_turn_rad",
+            "loop_search_xy_m",
+            "loop_search_turn_rad",
+            "motion_cost",
+            "refine_prior_weight",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{name} must be >= 0, got {name}={v!r}")
@@ -282,9 +293,17 @@ class Slam:
         occupied = self._maps[which][r0:r1, c0:c1] > _OCCUPIED_LOGODDS
         fld = LikelihoodField.from_occupied(occupied, window, c.field_sigma_m)
         best = correlative_search(
-            fld, points, prior, xy_window_m=xy_m, turn_window_rad=turn_rad, turn_step_rad=step_rad
+            fld,
+            points,
+            prior,
+            xy_window_m=xy_m,
+            turn_window_rad=turn_rad,
+            turn_step_rad=step_rad,
+            motion_cost=c.motion_cost,
         )
-        return refine(fld, points, best.pose, iterations=c.refine_iterations)
+        return refine(
+            fld, points, best.pose, iterations=c.refine_iterations, prior_weight=c.refine_prior_weight
+        )
 
     # -- the front end -----------------------------------------------------------------
     def add_scan(self, t_s: float, ranges: np.ndarray, angles: np.ndarray, odom: Pose2) -> Pose2:

@@ -4,6 +4,12 @@
   the simulator's only mapper before SLAM; kept so that ``-v0`` runs reproduce.
 * ``scan-match-v0``: :class:`mapping.slam.Slam`'s front end alone.
 * ``graph-v0``: the front end plus loop closure and pose-graph optimisation.
+* ``scan-match-v1`` and ``graph-v1``: the same with a motion cost in the
+  correlative search and a prior in the refinement (so that a scan along a
+  corridor, which the walls do not place, stays where odometry puts it instead
+  of sliding to a window's edge), and a sparser motion filter (keyframes every
+  0.3 m or 12°, 80 points, a loop search every 10 keyframes) for speed.
+  ``graph-v1`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
 (:class:`SlamWeakness`: the search window, the refinement's iterations and the
@@ -146,10 +152,28 @@ class SlamMapper:
         }
 
 
-def slam_config(laser: LaserConfig, resolution_m: float, level: float, *, loop_closure: bool) -> SlamConfig:
+#: What each SLAM version changes from :class:`mapping.slam.SlamConfig`'s defaults (version 0's).
+#: Version 1's values were chosen on the Intel log (docs/sim.md has the trials).
+SLAM_VERSIONS: dict[int, dict] = {
+    0: {},
+    1: dict(
+        motion_cost=0.1,
+        refine_prior_weight=1.0,
+        keyframe_distance_m=0.3,
+        keyframe_turn_rad=math.radians(12.0),
+        max_points=80,
+        loop_every=10,
+    ),
+}
+
+
+def slam_config(
+    laser: LaserConfig, resolution_m: float, level: float, *, loop_closure: bool, version: int = 0
+) -> SlamConfig:
     """The SLAM settings of a simulated robot: its laser, its map resolution, its level's weaknesses."""
     w = SlamWeakness.from_level(level)
     return SlamConfig(
+        **SLAM_VERSIONS[version],
         resolution_m=resolution_m,
         range_min_m=laser.range_min_m,
         range_max_m=laser.range_max_m,
@@ -164,14 +188,19 @@ def slam_config(laser: LaserConfig, resolution_m: float, level: float, *, loop_c
 
 MapperFactory = Callable[[GridSpec, LaserConfig, float, float], Mapper]
 #: Versioned mapper ids: each factory takes (the odometry mapper's canvas, laser, resolution, level).
+def _slam_factory(mapper_id: str, loop_closure: bool, version: int) -> MapperFactory:
+    return lambda spec, laser, res, level: SlamMapper(
+        mapper_id, slam_config(laser, res, level, loop_closure=loop_closure, version=version)
+    )
+
+
 MAPPERS: dict[str, MapperFactory] = {
     "odometry-v0": lambda spec, laser, res, level: OdometryMapper(spec, laser),
-    "scan-match-v0": lambda spec, laser, res, level: SlamMapper(
-        "scan-match-v0", slam_config(laser, res, level, loop_closure=False)
-    ),
-    "graph-v0": lambda spec, laser, res, level: SlamMapper(
-        "graph-v0", slam_config(laser, res, level, loop_closure=True)
-    ),
+    **{
+        f"{name}-v{version}": _slam_factory(f"{name}-v{version}", name == "graph", version)
+        for version in SLAM_VERSIONS
+        for name in ("scan-match", "graph")
+    },
 }
 DEFAULT_MAPPER = "odometry-v0"
 

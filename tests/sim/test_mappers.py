@@ -16,8 +16,8 @@ SHORT = dict(world="office-v0", duration_s=12.0, resolution_m=0.1, noise_levels=
 
 
 def test_mapper_ids_are_checked_and_given_per_robot():
-    assert set(MAPPERS) == {"odometry-v0", "scan-match-v0", "graph-v0"}
-    with pytest.raises(ConfigError, match="unknown mapper 'graph-v9'; did you mean 'graph-v0'"):
+    assert set(MAPPERS) == {"odometry-v0", "scan-match-v0", "graph-v0", "scan-match-v1", "graph-v1"}
+    with pytest.raises(ConfigError, match="unknown mapper 'graph-v9'; did you mean 'graph-v1'"):
         SimConfig(mapper="graph-v9")
     with pytest.raises(ConfigError, match="3 mappers for 2 robots"):
         SimConfig(robot_count=2, mapper=("graph-v0",) * 3)
