@@ -187,13 +187,15 @@ def slam_config(
 
 
 MapperFactory = Callable[[GridSpec, LaserConfig, float, float], Mapper]
-#: Versioned mapper ids: each factory takes (the odometry mapper's canvas, laser, resolution, level).
+
+
 def _slam_factory(mapper_id: str, loop_closure: bool, version: int) -> MapperFactory:
     return lambda spec, laser, res, level: SlamMapper(
         mapper_id, slam_config(laser, res, level, loop_closure=loop_closure, version=version)
     )
 
 
+#: Versioned mapper ids: each factory takes (the odometry mapper's canvas, laser, resolution, level).
 MAPPERS: dict[str, MapperFactory] = {
     "odometry-v0": lambda spec, laser, res, level: OdometryMapper(spec, laser),
     **{

@@ -39,10 +39,47 @@ def test_branch_and_bound_finds_the_reference_best_pose(seed):
     if seed % 2:  # points on a 0.1 m lattice: many poses tie, and ties must go the reference's way
         points = np.round(points, 1)
     for xy_m in (0.0, 0.1, 0.4, 1.3):  # 1, 5, 17 and 53 shifts a side: zero to four levels of blocks
-        kw = dict(xy_window_m=xy_m, turn_window_rad=math.radians(6), turn_step_rad=math.radians(1))
-        ref = correlative_search_reference(field, points, prior, **kw)
-        fast = correlative_search(field, points, prior, **kw)
-        assert fast.pose == ref.pose and fast.score == ref.score
+        for cost in (0.0, 0.05):
+            kw = dict(
+                xy_window_m=xy_m,
+                turn_window_rad=math.radians(6),
+                turn_step_rad=math.radians(1),
+                motion_cost=cost,
+            )
+            ref = correlative_search_reference(field, points, prior, **kw)
+            fast = correlative_search(field, points, prior, **kw)
+            assert fast.pose == ref.pose and fast.score == ref.score
+
+
+def _corridor(n_cols: int = 400) -> tuple[LikelihoodField, np.ndarray]:
+    """Two long walls 2 m apart (y = 1 and 3 m, x from 0 to 20 m) and a scan of them from (10, 2)."""
+    occ = np.zeros((80, n_cols), bool)
+    occ[[20, 60], :] = True
+    field = LikelihoodField.from_occupied(occ, GridSpec(occ.shape, 0.05), 0.08)
+    x = np.linspace(-3.0, 3.0, 61)
+    points = np.concatenate(
+        [np.stack([x, np.full_like(x, -0.975)], -1), np.stack([x, np.full_like(x, 1.025)], -1)]
+    )
+    return field, points
+
+
+def test_a_motion_cost_keeps_a_corridor_scan_at_the_prior_instead_of_a_window_edge():
+    field, points = _corridor()
+    prior = Pose2(10.0, 2.05, 0.0)  # 5 cm off across the corridor; along it, nothing says where
+    kw = dict(xy_window_m=0.2, turn_window_rad=math.radians(4), turn_step_rad=math.radians(0.5))
+    free = correlative_search(field, points, prior, **kw)
+    held = correlative_search(field, points, prior, motion_cost=0.05, **kw)
+    assert free.pose.x == pytest.approx(prior.x - 0.2)  # every shift along the walls ties: the first wins
+    assert (
+        held.pose.x == pytest.approx(prior.x) and held.pose.y == pytest.approx(2.0) and held.pose.yaw == 0.0
+    )
+    assert held.score == pytest.approx(free.score)  # the reported score is the fit, without the cost
+    moved = Pose2(held.pose.x + 0.03, held.pose.y + 0.02, 0.01)  # refined from a nearby pose
+    loose = refine(field, points, moved, iterations=10, prior_weight=1.0).pose
+    assert abs(loose.x - moved.x) < 0.005  # along the corridor nothing moves it
+    assert abs(loose.y - 2.0) < 0.01 and abs(loose.yaw) < math.radians(0.2)  # across, the walls place it
+    stiff = refine(field, points, moved, iterations=10, prior_weight=1e4).pose
+    assert abs(stiff.y - moved.y) < 0.005  # a strong prior holds it where it started
 
 
 def test_points_off_the_field_score_zero_not_garbage():

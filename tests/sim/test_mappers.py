@@ -82,14 +82,18 @@ def _final_errors(mapper: str, seed: int) -> tuple[float, float]:
 
 
 @pytest.mark.slow
-def test_loop_closure_earns_its_keep():
+@pytest.mark.parametrize("version, max_position_m", [("v0", 0.1), ("v1", 0.2)])
+def test_loop_closure_earns_its_keep(version, max_position_m):
+    scan_match, graph = f"scan-match-{version}", f"graph-{version}"
     seeds = range(5)
-    errs = {m: [_final_errors(m, s) for s in seeds] for m in ("odometry-v0", "scan-match-v0", "graph-v0")}
+    errs = {m: [_final_errors(m, s) for s in seeds] for m in ("odometry-v0", scan_match, graph)}
     wins = lambda a, b, i: sum(x[i] < y[i] for x, y in zip(errs[a], errs[b], strict=True))  # noqa: E731
     # Scan matching beats odometry on most seeds, in position and in heading.
-    assert wins("scan-match-v0", "odometry-v0", 0) >= 4 and wins("scan-match-v0", "odometry-v0", 1) >= 4
+    assert wins(scan_match, "odometry-v0", 0) >= 4 and wins(scan_match, "odometry-v0", 1) >= 4
     # Loop closure does not (yet) beat scan matching here: measured 2026-12-16, final position
-    # 0.057/0.015/0.056/0.078/0.039 m against 0.020/0.054/0.085/0.074/0.038 m (2 of 5 seeds better),
-    # because 120 s in the office leave scan matching only centimetres of drift to correct. What it
-    # must do is not break the map with its closures (wrong ones included): within 0.1 m and 1 deg.
-    assert all(pos < 0.1 and yaw < math.radians(1.0) for pos, yaw in errs["graph-v0"])
+    # 0.057/0.015/0.056/0.078/0.039 m against 0.020/0.054/0.085/0.074/0.038 m for v0 (2 of 5 seeds
+    # better), 0.098/0.139/0.054/0.097/0.158 m against 0.099/0.061/0.032/0.150/0.119 m for v1 (2 of 5),
+    # because 120 s in the office leave scan matching only centimetres of drift to correct (v1's
+    # poses between keyframes, 0.3 m apart, are odometry's). What it must do is not break the map
+    # with its closures (wrong ones included): within max_position_m and 1 deg.
+    assert all(pos < max_position_m and yaw < math.radians(1.0) for pos, yaw in errs[graph])
