@@ -8,7 +8,7 @@
   correlative search and a prior in the refinement (so that a scan along a
   corridor, which the walls do not place, stays where odometry puts it instead
   of sliding to a window's edge), and a sparser motion filter (keyframes every
-  0.3 m or 12°, 80 points, a loop search every 10 keyframes) for speed.
+  0.3 m or 20°, 80 points, a loop search every 10 keyframes) for speed.
   ``graph-v1`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
@@ -160,7 +160,7 @@ SLAM_VERSIONS: dict[int, dict] = {
         motion_cost=0.1,
         refine_prior_weight=1.0,
         keyframe_distance_m=0.3,
-        keyframe_turn_rad=math.radians(12.0),
+        keyframe_turn_rad=math.radians(20.0),
         max_points=80,
         loop_every=10,
     ),

@@ -108,7 +108,7 @@ class RealismConfig:
     duration_s: float = 120.0
     worlds: tuple[str, ...] = REALISM_WORLDS
     levels: tuple[float, ...] = REALISM_LEVELS
-    mapper: str = "graph-v0"
+    mapper: str = "graph-v1"
     workers: int = 2
 
     def __post_init__(self) -> None:
