@@ -25,12 +25,14 @@ frame, which starts at the first odometry pose given.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from mapping.errors import ConfigError, MapValueError
+from mapping.errors import ConfigError, MapValueError, unknown_name
 from mapping.grid import OCCUPIED_THRESH, GridSpec, OccupancyGrid, Pose2
 from mapping.integrate import integrate_scan_into
 from mapping.pose_graph import Edge, optimise
@@ -123,6 +125,40 @@ class SlamConfig:
         for name in ("min_match_score", "loop_min_score"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ConfigError(f"{name} must lie in [0, 1], got {name}={getattr(self, name)!r}")
+
+
+def parse_settings(settings: Mapping[str, str]) -> dict[str, object]:
+    """SLAM settings given as text (``{"motion_cost": "0.1"}``), each parsed as its field's type.
+
+    For trying settings on a log from the command line (``gridmerge slam --set``);
+    unknown names and unparsable values are :class:`ConfigError`. Ranges are
+    checked when the settings meet a config (:func:`with_settings`).
+    """
+    defaults = SlamConfig()
+    names = [f.name for f in dataclasses.fields(SlamConfig)]
+    parsed: dict[str, object] = {}
+    for name, text in settings.items():
+        if name not in names:
+            raise ConfigError(unknown_name("SLAM setting", name, names))
+        default = getattr(defaults, name)
+        try:
+            if isinstance(default, bool):
+                if text.lower() not in ("true", "false"):
+                    raise ValueError
+                parsed[name] = text.lower() == "true"
+            elif name == "free_limit_m" and text.lower() == "none":
+                parsed[name] = None
+            else:
+                parsed[name] = int(text) if isinstance(default, int) else float(text)
+        except ValueError:
+            kind = "true or false" if isinstance(default, bool) else type(default).__name__
+            raise ConfigError(f"SLAM setting {name} takes {kind}, got {text!r}") from None
+    return parsed
+
+
+def with_settings(config: SlamConfig, settings: Mapping[str, str]) -> SlamConfig:
+    """``config`` with the fields of :func:`parse_settings` replaced (and checked again as a whole)."""
+    return dataclasses.replace(config, **parse_settings(settings))
 
 
 @dataclass(frozen=True)

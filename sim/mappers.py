@@ -22,7 +22,7 @@ and poses are in the robot's own frame, which starts at its start pose.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from typing import Protocol
 
@@ -30,7 +30,7 @@ import numpy as np
 
 from mapping import ConfigError, GridSpec, OccupancyGrid, Pose2, integrate_scan_into, unknown_name
 from mapping.carmen import LaserLog
-from mapping.slam import Slam, SlamConfig
+from mapping.slam import Slam, SlamConfig, with_settings
 from sim.laser import LaserConfig
 
 #: No-return beams clear free space this far (m): far enough to map rooms, short enough not to smear.
@@ -39,28 +39,36 @@ FREE_LIMIT_M = 3.0
 
 @dataclass(frozen=True)
 class SlamWeakness:
-    """What a noise level takes from the SLAM: a narrower search, fewer refinement steps, looser closures."""
+    """What a noise level takes from the SLAM: a narrower search, fewer refinement steps and scan points,
+    looser closures."""
 
     search_xy_m: float
     search_turn_deg: float
     refine_iterations: int
     loop_min_score: float
+    max_points: int
 
     @classmethod
-    def from_level(cls, level: float) -> SlamWeakness:
-        """Linear between the level-0 and level-1 presets (:data:`WEAKNESS_PRESETS`)."""
-        lo, hi = WEAKNESS_PRESETS
-        mix = lambda a, b: a + (b - a) * level  # noqa: E731
+    def from_level(cls, level: float, version: int = 0) -> SlamWeakness:
+        """Linear between a SLAM version's level-0 and level-1 presets (:data:`WEAKNESS_PRESETS`)."""
+        lo, hi, power = WEAKNESS_PRESETS[version]
+        share = level**power
+        mix = lambda a, b: a + (b - a) * share  # noqa: E731
         return cls(
             mix(lo.search_xy_m, hi.search_xy_m),
             mix(lo.search_turn_deg, hi.search_turn_deg),
             round(mix(lo.refine_iterations, hi.refine_iterations)),
             mix(lo.loop_min_score, hi.loop_min_score),
+            round(mix(lo.max_points, hi.max_points)),
         )
 
 
-#: The weaknesses at level 0 (:class:`mapping.slam.SlamConfig`'s defaults, chosen on the Intel log) and at 1.
-WEAKNESS_PRESETS = (SlamWeakness(0.2, 6.0, 10, 0.65), SlamWeakness(0.08, 2.0, 1, 0.45))
+#: Per SLAM version, the weaknesses at level 0 (:class:`mapping.slam.SlamConfig`'s defaults, chosen
+#: on the Intel log) and at 1. Version 1's level 1 is milder, calibrated so that ψ grows with the level.
+WEAKNESS_PRESETS = {
+    0: (SlamWeakness(0.2, 6.0, 10, 0.65, 120), SlamWeakness(0.08, 2.0, 1, 0.45, 120), 1.0),
+    1: (SlamWeakness(0.2, 6.0, 10, 0.65, 80), SlamWeakness(0.12, 3.0, 2, 0.5, 30), 1.0),
+}
 
 
 class Mapper(Protocol):
@@ -161,7 +169,6 @@ SLAM_VERSIONS: dict[int, dict] = {
         refine_prior_weight=1.0,
         keyframe_distance_m=0.3,
         keyframe_turn_rad=math.radians(20.0),
-        max_points=80,
         loop_every=10,
     ),
 }
@@ -171,7 +178,7 @@ def slam_config(
     laser: LaserConfig, resolution_m: float, level: float, *, loop_closure: bool, version: int = 0
 ) -> SlamConfig:
     """The SLAM settings of a simulated robot: its laser, its map resolution, its level's weaknesses."""
-    w = SlamWeakness.from_level(level)
+    w = SlamWeakness.from_level(level, version)
     return SlamConfig(
         **SLAM_VERSIONS[version],
         resolution_m=resolution_m,
@@ -182,6 +189,7 @@ def slam_config(
         search_turn_rad=math.radians(w.search_turn_deg),
         refine_iterations=w.refine_iterations,
         loop_min_score=w.loop_min_score,
+        max_points=w.max_points,
         loop_closure=loop_closure,
     )
 
@@ -239,14 +247,17 @@ def map_log(
     *,
     range_max_m: float,
     resolution_m: float = LOG_RESOLUTION_M,
+    settings: Mapping[str, str] | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> LogMapping:
     """Run a mapper over a recorded laser log, at noise level 0 (no weakness added).
 
     Only the sensor differs from a simulated robot: the log's beams and
-    ``range_max_m`` (readings beyond it count as no return). Poses are in the
-    map frame, which starts at the log's first odometry pose; ``progress(1)``
-    after every scan.
+    ``range_max_m`` (readings beyond it count as no return). ``settings``
+    replaces fields of a SLAM mapper's :class:`mapping.slam.SlamConfig`
+    (:func:`mapping.slam.with_settings`), to try other settings on the same log.
+    Poses are in the map frame, which starts at the log's first odometry pose;
+    ``progress(1)`` after every scan.
     """
     check_mapper(mapper_id)
     fov = float(log.angles[-1] - log.angles[0]) * len(log.angles) / max(len(log.angles) - 1, 1)
@@ -259,6 +270,10 @@ def map_log(
     shape = tuple(np.ceil((xy.max(axis=0) - xy.min(axis=0) + 2 * reach) / resolution_m).astype(int)[::-1] + 1)
     canvas = GridSpec(shape, resolution_m, Pose2(float(lo[0]), float(lo[1]), 0.0))
     mapper = MAPPERS[mapper_id](canvas, laser, resolution_m, 0.0)
+    if settings:
+        if not isinstance(mapper, SlamMapper):
+            raise ConfigError(f"SLAM settings apply to the SLAM mappers, not to {mapper_id}")
+        mapper = SlamMapper(mapper_id, with_settings(mapper.slam.config, settings))
     ranges = np.where(log.ranges >= range_max_m, np.inf, log.ranges)
     poses = []
     for k in range(len(log)):

@@ -14,7 +14,9 @@ from benchmarks.cli.slam import (
     LogArg,
     MapperOpt,
     RangeOpt,
+    SetOpt,
     map_recorded_log,
+    parse_settings,
 )
 from benchmarks.eval.config import LOCALISATIONS, LabelStudyConfig, QualityEvalConfig, RealismConfig
 
@@ -193,6 +195,7 @@ def slam_report(
     ],
     mapper: MapperOpt = DEFAULT_LOG_MAPPER,
     range_max: RangeOpt = LOG_RANGE_MAX_M,
+    set_: SetOpt = None,
     trajectory: Annotated[
         Path | None,
         typer.Option(
@@ -211,9 +214,10 @@ def slam_report(
 
     from mapping.carmen import read_relations, relation_errors
 
+    settings = parse_settings(set_)
     rel = read_relations(relations)
     if trajectory is None:
-        _, result = map_recorded_log(log, mapper, range_max)
+        _, result = map_recorded_log(log, mapper, range_max, settings=settings)
         t_s, poses, stats = result.t_s, result.poses, result.stats
     else:
         t_s, poses, stats = *_read_trajectory(trajectory), {"trajectory": str(trajectory)}
@@ -226,13 +230,23 @@ def slam_report(
         "translation_sq_m2": {"mean": float((trans**2).mean()), "std": float((trans**2).std())},
         "rotation_sq_deg2": {"mean": float((rot_deg**2).mean()), "std": float((rot_deg**2).std())},
     }
-    out = {"log": str(log), "relations_file": str(relations), "mapper": mapper, **figures, "mapping": stats}
+    out = {
+        "log": str(log),
+        "relations_file": str(relations),
+        "mapper": mapper,
+        "settings": settings,
+        **figures,
+        "mapping": stats,
+    }
     if json_out:
         emit_json(out)
         return
     t, r = figures["translation_m"], figures["rotation_deg"]
     t2, r2 = figures["translation_sq_m2"], figures["rotation_sq_deg2"]
-    typer.echo(f"{len(trans)} relations; {mapper if trajectory is None else trajectory}")
+    what = (
+        f"{mapper}{''.join(f' {k}={v}' for k, v in settings.items())}" if trajectory is None else trajectory
+    )
+    typer.echo(f"{len(trans)} relations; {what}")
     typer.echo(
         f"  translation  {t['mean']:.4f} ± {t['std']:.4f} m     squared {t2['mean']:.5f} ± {t2['std']:.5f} m²"
     )

@@ -25,22 +25,57 @@ RangeOpt = Annotated[
 ]
 
 
-def map_recorded_log(log_path: Path, mapper: str, range_max_m: float, *, out: Path | None = None):
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Replace a SLAM setting (a mapping.slam.SlamConfig field, e.g. motion_cost=0.1); repeatable.",
+    ),
+]
+
+
+def parse_settings(pairs: list[str] | None) -> dict[str, str]:
+    """``["a=1", "b=2"]`` as ``{"a": "1", "b": "2"}``; a pair without ``=`` is a :class:`ConfigError`."""
+    from mapping import ConfigError
+
+    settings = {}
+    for pair in pairs or ():
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set needs KEY=VALUE, got {pair!r}")
+        settings[key.strip()] = value.strip()
+    return settings
+
+
+def map_recorded_log(
+    log_path: Path,
+    mapper: str,
+    range_max_m: float,
+    *,
+    out: Path | None = None,
+    settings: dict[str, str] | None = None,
+):
     """Read a log and run a mapper over it, with a progress bar; returns the log and the mapping.
 
-    Everything that can be refused is refused before the mapping: the mapper id, the log,
-    and the output folder ``out`` (made only once the log has been read).
+    Everything that can be refused is refused before the mapping: the mapper id and its
+    settings, the log, and the output folder ``out`` (made only once the log has been read).
     """
-    from mapping import check_writable_dir
+    from mapping import ConfigError, check_writable_dir
     from mapping.carmen import read_carmen
+    from mapping.slam import SlamConfig, with_settings
     from sim.mappers import check_mapper, map_log
 
     check_mapper(mapper)
+    if settings:
+        if mapper == "odometry-v0":
+            raise ConfigError(f"--set changes SLAM settings; {mapper} has none")
+        with_settings(SlamConfig(range_max_m=range_max_m), settings)  # refused before anything is written
     log = read_carmen(log_path)
     if out is not None:
         check_writable_dir(out)
     with progress_bar(f"{mapper} on {len(log)} scans", len(log)) as advance:
-        return log, map_log(log, mapper, range_max_m=range_max_m, progress=advance)
+        return log, map_log(log, mapper, range_max_m=range_max_m, settings=settings, progress=advance)
 
 
 @app.command()
@@ -49,6 +84,7 @@ def slam(
     out: Annotated[Path, typer.Option("--out", help="Folder for map.{pgm,yaml} and trajectory.csv.")],
     mapper: MapperOpt = DEFAULT_LOG_MAPPER,
     range_max: RangeOpt = LOG_RANGE_MAX_M,
+    set_: SetOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Map a recorded laser log with the same mapper as the simulator.
@@ -60,7 +96,7 @@ def slam(
     """
     from mapping import atomic_write_bytes, crop_unknown, write_map
 
-    recorded, result = map_recorded_log(log, mapper, range_max, out=out)
+    recorded, result = map_recorded_log(log, mapper, range_max, out=out, settings=parse_settings(set_))
     map_path = out / "map.yaml"
     write_map(crop_unknown(result.grid, margin_cells=4), map_path)
     rows = ["timestamp,x,y,yaw"] + [

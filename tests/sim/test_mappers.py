@@ -27,12 +27,16 @@ def test_mapper_ids_are_checked_and_given_per_robot():
     )
 
 
-def test_weakness_grows_with_the_level():
-    lo, mid, hi = (SlamWeakness.from_level(v) for v in (0.0, 0.5, 1.0))
+@pytest.mark.parametrize("version", [0, 1])
+def test_weakness_grows_with_the_level(version):
+    lo, mid, hi = (SlamWeakness.from_level(v, version) for v in (0.0, 0.5, 1.0))
     assert lo.search_xy_m > mid.search_xy_m > hi.search_xy_m
     assert lo.search_turn_deg > mid.search_turn_deg > hi.search_turn_deg
     assert lo.refine_iterations > mid.refine_iterations > hi.refine_iterations
     assert lo.loop_min_score > mid.loop_min_score > hi.loop_min_score
+    assert lo.max_points >= mid.max_points >= hi.max_points
+    # Level 0 is what real logs get: the algorithm as configured, the same for both versions' windows.
+    assert (lo.search_xy_m, lo.search_turn_deg, lo.max_points) == (0.2, 6.0, (120, 80)[version])
 
 
 @pytest.mark.parametrize("mapper", sorted(MAPPERS))

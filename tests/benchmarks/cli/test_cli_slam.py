@@ -67,3 +67,23 @@ def test_a_malformed_log_line_is_exit_2_with_its_number_and_no_output(tmp_path, 
     assert not (tmp_path / "o").exists()
     code, _, err = run_cli(["slam", str(log), "--out", str(tmp_path / "o"), "--mapper", "graph-v9"], capsys)
     assert code == 2 and "valid: odometry-v0, scan-match-v0, graph-v0, scan-match-v1, graph-v1" in err
+
+
+def test_set_replaces_slam_settings_and_bad_ones_are_exit_2_before_any_output(tmp_path, capsys):
+    log = tmp_path / "corridor.clf"
+    _log(log)
+    args = ["slam", str(log), "--out", str(tmp_path / "o"), "--json", "--mapper", "graph-v0"]
+    code, out, err = run_cli([*args, "--set", "motion_cost=0.1", "--set", "max_points=60"], capsys)
+    assert code == 0, err
+    config = json.loads(out)["config"]
+    assert config["motion_cost"] == 0.1 and config["max_points"] == 60 and config["keyframe_distance_m"] == 0.2
+    for bad, says in [
+        ("motion_cost", "KEY=VALUE"),
+        ("motion_costs=1", "did you mean 'motion_cost'"),
+        ("max_points=8.5", "max_points takes int"),
+        ("motion_cost=-1", "motion_cost must be >= 0"),
+    ]:
+        out_dir = tmp_path / f"bad{len(says)}"
+        code, _, err = run_cli(["slam", str(log), "--out", str(out_dir), "--set", bad], capsys)
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, (bad, err)
+        assert not out_dir.exists()
