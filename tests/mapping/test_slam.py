@@ -259,3 +259,19 @@ def test_slam_on_the_start_of_intel_beats_odometry(intel):
     # 0.017 m and 1.33 degrees: this early, before the drift adds up, odometry's translation is good.
     assert trans.mean() < 0.04
     assert rot.mean() < 0.6 * odom_rot.mean()
+
+
+def test_settings_from_text_are_parsed_by_type_and_refused_with_the_value():
+    from mapping.slam import SlamConfig, parse_settings, with_settings
+
+    c = with_settings(SlamConfig(), {"motion_cost": "0.1", "max_points": "60", "loop_closure": "false"})
+    assert (c.motion_cost, c.max_points, c.loop_closure) == (0.1, 60, False)
+    assert parse_settings({"free_limit_m": "none"}) == {"free_limit_m": None}
+    for bad, says in [
+        ({"motion_costs": "1"}, "did you mean 'motion_cost'"),
+        ({"max_points": "6.5"}, "max_points takes int, got '6.5'"),
+        ({"loop_closure": "yes"}, "takes true or false"),
+        ({"motion_cost": "-0.5"}, "motion_cost must be >= 0"),
+    ]:
+        with pytest.raises(ConfigError, match=says):
+            with_settings(SlamConfig(), bad)
