@@ -76,7 +76,7 @@ def test_set_replaces_slam_settings_and_bad_ones_are_exit_2_before_any_output(tm
     code, out, err = run_cli([*args, "--set", "motion_cost=0.1", "--set", "max_points=60"], capsys)
     assert code == 0, err
     config = json.loads(out)["config"]
-    assert config["motion_cost"] == 0.1 and config["max_points"] == 60 and config["keyframe_distance_m"] == 0.2
+    assert (config["motion_cost"], config["max_points"], config["keyframe_distance_m"]) == (0.1, 60, 0.2)
     for bad, says in [
         ("motion_cost", "KEY=VALUE"),
         ("motion_costs=1", "did you mean 'motion_cost'"),
