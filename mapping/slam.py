@@ -6,8 +6,11 @@ keyframe's scan is matched against the robot's own map around the pose that
 odometry predicts (:mod:`mapping.scan_match`: correlative search, then
 Gauss-Newton), and the scan is inserted at the matched pose. A match that
 scores below :attr:`SlamConfig.min_match_score` is not trusted: the pose falls
-back to odometry for that scan, as gmapping does. Scans between keyframes get
-the pose odometry gives from the last keyframe.
+back to odometry for that scan, as gmapping does. With ``motion_cost`` and
+``refine_prior_weight`` (0 by default) a pose pays for its distance from the
+prediction, so that a scan the walls do not place, along a corridor, stays at
+the prediction. Scans between keyframes get the pose odometry gives from the
+last keyframe.
 
 The back end (``loop_closure=True``) keeps every keyframe as a node of a 2D
 pose graph (:mod:`mapping.pose_graph`) whose edges are the front end's

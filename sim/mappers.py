@@ -12,10 +12,11 @@
   ``graph-v1`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
-(:class:`SlamWeakness`: the search window, the refinement's iterations and the
-score a loop closure needs), so that at high levels the algorithm fails on
-the scans it gets (narrow windows miss large odometry errors, loose closures
-accept look-alike places) instead of defects being painted on. A mapper's map
+(:class:`SlamWeakness`: the search window, the refinement's iterations, the
+score a loop closure needs and, from ``-v1``, the scan points matched), so
+that at high levels the algorithm fails on the scans it gets (narrow windows
+miss large odometry errors, loose closures accept look-alike places) instead
+of defects being painted on. A mapper's map
 and poses are in the robot's own frame, which starts at its start pose.
 """
 
@@ -39,8 +40,7 @@ FREE_LIMIT_M = 3.0
 
 @dataclass(frozen=True)
 class SlamWeakness:
-    """What a noise level takes from the SLAM: a narrower search, fewer refinement steps and scan points,
-    looser closures."""
+    """What a noise level takes from the SLAM: narrower searches, fewer steps and points, looser closures."""
 
     search_xy_m: float
     search_turn_deg: float
@@ -51,9 +51,8 @@ class SlamWeakness:
     @classmethod
     def from_level(cls, level: float, version: int = 0) -> SlamWeakness:
         """Linear between a SLAM version's level-0 and level-1 presets (:data:`WEAKNESS_PRESETS`)."""
-        lo, hi, power = WEAKNESS_PRESETS[version]
-        share = level**power
-        mix = lambda a, b: a + (b - a) * share  # noqa: E731
+        lo, hi = WEAKNESS_PRESETS[version]
+        mix = lambda a, b: a + (b - a) * level  # noqa: E731
         return cls(
             mix(lo.search_xy_m, hi.search_xy_m),
             mix(lo.search_turn_deg, hi.search_turn_deg),
@@ -66,8 +65,8 @@ class SlamWeakness:
 #: Per SLAM version, the weaknesses at level 0 (:class:`mapping.slam.SlamConfig`'s defaults, chosen
 #: on the Intel log) and at 1. Version 1's level 1 is milder, calibrated so that ψ grows with the level.
 WEAKNESS_PRESETS = {
-    0: (SlamWeakness(0.2, 6.0, 10, 0.65, 120), SlamWeakness(0.08, 2.0, 1, 0.45, 120), 1.0),
-    1: (SlamWeakness(0.2, 6.0, 10, 0.65, 80), SlamWeakness(0.12, 3.0, 2, 0.5, 30), 1.0),
+    0: (SlamWeakness(0.2, 6.0, 10, 0.65, 120), SlamWeakness(0.08, 2.0, 1, 0.45, 120)),
+    1: (SlamWeakness(0.2, 6.0, 10, 0.65, 80), SlamWeakness(0.12, 3.0, 2, 0.5, 30)),
 }
 
 
