@@ -131,6 +131,11 @@ class GridSpec:
         return self.shape[1] * self.resolution_m, self.shape[0] * self.resolution_m
 
 
+def known_cells(logodds: np.ndarray) -> np.ndarray:
+    """The known mask of raw log-odds (:attr:`OccupancyGrid.known`), for live arrays not worth a grid."""
+    return (logodds > _LOGIT_OCC) | (logodds < _LOGIT_FREE)
+
+
 @dataclass(frozen=True, eq=False)
 class OccupancyGrid:
     """An immutable log-odds occupancy grid.
@@ -230,7 +235,7 @@ class OccupancyGrid:
     @property
     def known(self) -> np.ndarray:
         """Cells ROS would publish as 0 or 100 (between the thresholds is unknown)."""
-        return self.occupied | self.free
+        return known_cells(self.logodds)
 
     def trinary(self) -> np.ndarray:
         """ROS ``data`` values in {-1, 0, 100} as int8."""

@@ -35,8 +35,10 @@ from mapping import (
     resample_onto,
     union_canvas,
     unknown_name,
+    warp_values,
     write_map,
 )
+from mapping.grid import known_cells
 from sim.explore import CONTROLLERS
 from sim.laser import LaserConfig, RasterCaster, cast_segments
 from sim.mappers import DEFAULT_MAPPER, MAPPERS, Mapper, SlamMapper, check_mapper, map_of
@@ -454,7 +456,10 @@ class Simulation:
         """The share of the truth's free cells some robot's map knows (placed with the true transforms)."""
         known = np.zeros(self.truth.shape, bool)
         for mapper, start in zip(self.mappers, self.starts, strict=True):
-            known |= resample_onto(map_of(mapper), self.truth.spec, start).known
+            # The known mask warped by nearest neighbour: the cells resample_onto(map).known gives,
+            # without copying and validating the whole map (same resolution, so no downsampling).
+            mask = known_cells(mapper.logodds).view(np.uint8)
+            known |= warp_values(mask, mapper.spec, self.truth.spec, start).view(bool)
         return float((known & self._truth_free).sum()) / self._n_truth_free
 
     def result(self) -> SimResult:
