@@ -8,7 +8,8 @@
   correlative search and a prior in the refinement (so that a scan along a
   corridor, which the walls do not place, stays where odometry puts it instead
   of sliding to a window's edge), and a sparser motion filter (keyframes every
-  0.3 m or 20°, 80 points, a loop search every 10 keyframes) for speed.
+  0.3 m or 20°, 80 points, a loop search every 10 keyframes) for speed, and
+  loop closures trusted half as much (0.1 m, 2°).
   ``graph-v1`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
@@ -169,6 +170,10 @@ SLAM_VERSIONS: dict[int, dict] = {
         keyframe_distance_m=0.3,
         keyframe_turn_rad=math.radians(20.0),
         loop_every=10,
+        # A closure is matched against older, blurrier submaps than a keyframe's match against
+        # the recent map, and measured so (errors of 0.01-0.07 m and up to 1.2 deg in warehouse-v0).
+        sigma_loop_xy_m=0.1,
+        sigma_loop_yaw_rad=math.radians(2.0),
     ),
 }
 

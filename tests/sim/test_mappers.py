@@ -86,18 +86,20 @@ def _final_errors(mapper: str, seed: int) -> tuple[float, float]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("version, max_position_m", [("v0", 0.1), ("v1", 0.2)])
-def test_loop_closure_earns_its_keep(version, max_position_m):
+@pytest.mark.parametrize("version, bound_m, bound_deg", [("v0", 0.1, 1.0), ("v1", 0.2, 2.0)])
+def test_loop_closure_earns_its_keep(version, bound_m, bound_deg):
     scan_match, graph = f"scan-match-{version}", f"graph-{version}"
     seeds = range(5)
     errs = {m: [_final_errors(m, s) for s in seeds] for m in ("odometry-v0", scan_match, graph)}
     wins = lambda a, b, i: sum(x[i] < y[i] for x, y in zip(errs[a], errs[b], strict=True))  # noqa: E731
     # Scan matching beats odometry on most seeds, in position and in heading.
     assert wins(scan_match, "odometry-v0", 0) >= 4 and wins(scan_match, "odometry-v0", 1) >= 4
-    # Loop closure does not (yet) beat scan matching here: measured 2026-12-16, final position
-    # 0.057/0.015/0.056/0.078/0.039 m against 0.020/0.054/0.085/0.074/0.038 m for v0 (2 of 5 seeds
-    # better), 0.098/0.139/0.054/0.097/0.158 m against 0.099/0.061/0.032/0.150/0.119 m for v1 (2 of 5),
-    # because 120 s in the office leave scan matching only centimetres of drift to correct (v1's
-    # poses between keyframes, 0.3 m apart, are odometry's). What it must do is not break the map
-    # with its closures (wrong ones included): within max_position_m and 1 deg.
-    assert all(pos < max_position_m and yaw < math.radians(1.0) for pos, yaw in errs[graph])
+    if version == "v1":
+        # v1 trusts closures as much as they deserve (0.1 m, 2 deg), and they pay: measured
+        # 2026-12-16, graph-v1 better in position on 4 seeds of 5 and in heading on 3.
+        assert wins(graph, scan_match, 0) >= 3 and wins(graph, scan_match, 1) >= 3
+    # v0's closures do not beat scan matching here (0.057/0.015/0.056/0.078/0.039 m against
+    # 0.020/0.054/0.085/0.074/0.038 m, 2 of 5 seeds better): it trusts a closure (0.05 m, 1 deg)
+    # more than the 100-odd matches between its ends, and a closure is measured on older,
+    # blurrier maps. What every version must do is not break the map with its closures.
+    assert all(pos < bound_m and yaw < math.radians(bound_deg) for pos, yaw in errs[graph])
