@@ -1,8 +1,9 @@
 """Merging: alignment (given or estimated) and the merge rules, for two or more maps.
 
 Imports ``mapping`` and ``quality`` only. :mod:`merge.align` estimates the
-pose between two maps and how far to trust it, :mod:`merge.rules` holds the
-five rules as pure functions over aligned grids, and :mod:`merge.pipeline`
+pose between two maps and how far to trust it, :mod:`merge.consistency`
+places N maps from all their pairs made consistent, :mod:`merge.rules` holds
+the five rules as pure functions over aligned grids, and :mod:`merge.pipeline`
 puts them together (:func:`merge_maps`).
 """
 
@@ -18,6 +19,7 @@ from merge.align import (
     estimate_sweep,
     verify,
 )
+from merge.consistency import Pair, Placement, place_consistently
 from merge.pipeline import (
     MergeOutput,
     RegionQuality,
@@ -42,6 +44,8 @@ __all__ = [
     "Fusion",
     "MergeOutput",
     "MergeRule",
+    "Pair",
+    "Placement",
     "RegionQuality",
     "RuleParams",
     "check_confidence",
@@ -53,6 +57,7 @@ __all__ = [
     "merge_aligned",
     "merge_maps",
     "place",
+    "place_consistently",
     "read_transforms",
     "region_qualities",
     "verify",

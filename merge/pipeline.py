@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,10 +42,12 @@ from merge.align import (
     DEFAULT_ESTIMATOR,
     DEFAULT_MIN_CONFIDENCE,
     Alignment,
+    AlignmentRefused,
     canvas_for,
     check_confidence,
     estimate,
 )
+from merge.consistency import Placement, place_consistently
 from merge.rules import DEFAULT_METHOD, DEFAULT_PARAMS, Fusion, RuleParams, get_rule, merge_aligned
 
 _IDENTITY = Pose2(0.0, 0.0, 0.0)
@@ -74,6 +77,8 @@ class MergeOutput:
     aligned: list[OccupancyGrid] = field(repr=False)
     regions: list[np.ndarray | None] = field(repr=False)
     fusion: Fusion = field(repr=False)
+    #: How the maps were placed when their poses were estimated (:mod:`merge.consistency`).
+    placement: Placement | None = field(default=None, repr=False)
 
     @property
     def resolution_m(self) -> float:
@@ -328,7 +333,10 @@ def merge_maps(
 
     ``poses`` are maps 1..'s frames in map 0's frame (all identity when None:
     placed by their YAML origins); ``estimate_alignment`` estimates them
-    instead (refusing below ``min_confidence``). ``truth`` (in map 0's frame at
+    instead, from every pair made consistent (:func:`merge.consistency.place_consistently`):
+    a map that cannot be placed is left out with a warning, and fewer than two placed
+    maps is :class:`AlignmentRefused`; the output's lists then hold the placed maps
+    only. ``truth`` (in map 0's frame at
     ``truth_pose``) is needed by rules that use the true quality (``oracle``),
     unless ``quality`` is given: the maps' region quality from the rule's own
     source (:attr:`merge.rules.MergeRule.quality`), judged already, so that no
@@ -345,10 +353,17 @@ def merge_maps(
         raise MapValueError(f"merge method {method!r} needs the true map (--truth)")
     if quality is not None and len(quality.regions) != len(grids):
         raise MapValueError(f"got region quality for {len(quality.regions)} maps, not {len(grids)}")
+    placement = None
     if estimate_alignment:
-        all_poses, alignments = estimate_poses(
-            grids, estimator=estimator, min_confidence=min_confidence, names=names
-        )
+        placement = place_consistently(grids, estimator=estimator, min_confidence=min_confidence, names=names)
+        keep = _placed_or_refuse(placement, min_confidence, names)
+        if len(keep) < len(grids):
+            grids = [grids[k] for k in keep]
+            names = [names[k] for k in keep] if names is not None else None
+            if quality is not None:
+                quality = RegionQuality([quality.regions[k] for k in keep], [quality.scores[k] for k in keep])
+        all_poses = [placement.poses[k] for k in keep]
+        alignments = [None] + [placement.best_pair(k).alignment for k in keep[1:]]
     else:
         if poses is not None and len(poses) != len(grids) - 1:
             raise MapValueError(f"got {len(poses)} poses for {len(grids)} maps (one per map after the first)")
@@ -370,5 +385,37 @@ def merge_maps(
         aligned, rule.id, quality=None if rule.quality is None else regions_c, params=params
     )
     return MergeOutput(
-        merged, rule.id, all_poses, alignments, scores, fusion.shares(), resampled, aligned, regions_c, fusion
+        merged,
+        rule.id,
+        all_poses,
+        alignments,
+        scores,
+        fusion.shares(),
+        resampled,
+        aligned,
+        regions_c,
+        fusion,
+        placement,
     )
+
+
+def _placed_or_refuse(placement: Placement, min_confidence: float, names: Sequence[str] | None) -> list[int]:
+    """The maps a merge can use; a warning names each one left out, and too few is a refusal.
+
+    With two maps the refusal is the pair's own (its confidence, or why it could not be estimated).
+    """
+    label = list(names) if names is not None else [f"map {k}" for k in range(len(placement.poses))]
+    keep = [k for k, p in enumerate(placement.poses) if p is not None]
+    if len(placement.poses) == 2 and len(keep) < 2:
+        al = placement.pairs[0].alignment
+        if "refusal" in al.details:
+            raise AlignmentRefused(al.details["refusal"])
+        check_confidence(al, min_confidence, what=f"{label[0]} and {label[1]}")
+    if len(keep) < 2:
+        raise AlignmentRefused(
+            f"alignment refused: no map could be placed in {label[0]}'s frame "
+            f"(confidence below {min_confidence:g}, or inconsistent pairs); give --transform instead"
+        )
+    for k in placement.left_out:
+        warnings.warn(f"{label[k]} left out of the merge: {placement.how[k]}", stacklevel=3)
+    return keep

@@ -131,6 +131,10 @@ def merge(
         if transform is None:
             raise
         raise CanvasTooLargeError(exc.message, path=transform) from None
+    all_names = names
+    if result.placement is not None:  # estimated: the lists below hold the placed maps only
+        placed = [k for k, p in enumerate(result.placement.poses) if p is not None]
+        names, grids = [names[k] for k in placed], [grids[k] for k in placed]
     if any(result.resampled):
         which = ", ".join(n for n, r in zip(names, result.resampled, strict=True) if r)
         warnings.warn(f"resampled to the finest resolution, {result.resolution_m:g} m: {which}", stacklevel=1)
@@ -142,12 +146,16 @@ def merge(
     summary = {
         "out": str(out),
         "method": result.method,
-        "transform": [list(p) for p in result.poses[1:]] if len(maps) > 2 else list(result.poses[1]),
+        "transform": [list(p) for p in result.poses[1:]] if len(result.poses) > 2 else list(result.poses[1]),
         "transforms": [list(p) for p in result.poses],
         "estimated": estimate,
         "estimator": estimator if estimate else None,
         "confidence": result.confidence,
         "alignments": [_alignment_json(a) for a in result.alignments[1:]] if estimate else None,
+        "placement": (
+            dict(zip(all_names, result.placement.how, strict=True)) if result.placement is not None else None
+        ),
+        "left_out": [all_names[k] for k in result.placement.left_out] if result.placement is not None else [],
         "input_quality": dict(zip(names, result.input_scores, strict=True)),
         "shares": dict(zip(names, result.shares, strict=True)),
         "resolution_m": result.resolution_m,
@@ -161,7 +169,7 @@ def merge(
     if json_out:
         emit_json(summary)
         return
-    typer.echo(f"merged {len(maps)} maps with {result.method} into {out} ({result.grid!r})")
+    typer.echo(f"merged {len(names)} maps with {result.method} into {out} ({result.grid!r})")
     for name, pose, share, q in zip(names, result.poses, result.shares, result.input_scores, strict=True):
         qs = "-" if q is None else f"{q:.3f}"
         typer.echo(
@@ -249,14 +257,17 @@ def align(
 ) -> None:
     """Estimate where each map lies in the first map's frame, with its confidence and its alternatives.
 
-    Each map after the first is aligned against the maps placed before it (as
-    `gridmerge merge --estimate` does). Prints each transform (x, y in metres,
-    yaw), its confidence, whether it is accepted (confidence >= --min-confidence)
-    and, for sweep-v0, the clearly different poses ranked after it. The overlay
-    is written either way, so that a refusal can be seen; exit code 3 when any
-    alignment is refused.
+    Every pair of maps is estimated; pairs that break a cycle of three are dropped
+    and the rest are optimised together (merge.consistency), as `gridmerge merge
+    --estimate` does. Prints each map's transform (x, y in metres, yaw), how it
+    was placed and with what confidence, the alternatives of its direct estimate
+    against the first map (sweep-v0: the clearly different poses ranked after
+    it), and every pair. A map that no confident, consistent pair joins is left
+    out: it is shown at its direct estimate, and the exit code is 3. The
+    overlay is written either way, so that a refusal can be seen.
     """
-    from merge import AlignmentRefused, estimate_poses
+    from merge import AlignmentRefused
+    from merge.consistency import place_consistently
     from merge.pipeline import overlay_rgb
 
     if len(maps) < 2:
@@ -267,29 +278,51 @@ def align(
         check_writable_dir(overlay.parent if str(overlay.parent) else ".")
     grids = [load_user_map(p, resolution_m=resolution, max_cells=max_cells) for p in maps]
     names = [str(p) for p in maps]
-    poses, alignments = estimate_poses(grids, estimator=estimator, min_confidence=0.0, names=names)
-    rows = [
+    placement = place_consistently(grids, estimator=estimator, min_confidence=min_confidence, names=names)
+    direct = {p.j: p.alignment for p in placement.pairs if p.i == 0}
+    shown = [placement.poses[k] or direct[k].pose for k in range(len(grids))]
+    rows = []
+    for k in range(1, len(grids)):
+        best = placement.best_pair(k)
+        al = best.alignment if best is not None else direct[k]
+        rows.append(
+            {
+                "map": names[k],
+                "transform": {"x": shown[k].x, "y": shown[k].y, "yaw": shown[k].yaw},
+                "confidence": al.confidence,
+                "accepted": placement.poses[k] is not None,
+                "how": placement.how[k],
+                "alternatives": direct[k].details.get("alternatives", []),
+            }
+        )
+    pairs = [
         {
-            "map": name,
-            "transform": {"x": p.x, "y": p.y, "yaw": p.yaw},
-            "confidence": al.confidence,
-            "accepted": al.confidence >= min_confidence,
-            "alternatives": al.details.get("alternatives", []),
+            "a": names[p.i],
+            "b": names[p.j],
+            "transform": {"x": p.alignment.pose.x, "y": p.alignment.pose.y, "yaw": p.alignment.pose.yaw},
+            "confidence": p.alignment.confidence,
+            "status": p.status,
         }
-        for name, p, al in zip(names[1:], poses[1:], alignments[1:], strict=True)
+        for p in placement.pairs
     ]
     if overlay is not None:
         import cv2
 
         ok, png = cv2.imencode(
-            ".png", cv2.cvtColor(overlay_rgb(grids, poses, max_cells=max_cells), cv2.COLOR_RGB2BGR)
+            ".png", cv2.cvtColor(overlay_rgb(grids, shown, max_cells=max_cells), cv2.COLOR_RGB2BGR)
         )
         if not ok:
             raise OutputError("could not encode the overlay PNG", path=overlay)
         atomic_write_bytes(overlay, png.tobytes())
     if json_out:
         emit_json(
-            {"reference": names[0], "estimator": estimator, "min_confidence": min_confidence, "maps": rows}
+            {
+                "reference": names[0],
+                "estimator": estimator,
+                "min_confidence": min_confidence,
+                "maps": rows,
+                "pairs": pairs,
+            }
         )
     else:
         typer.echo(f"in the frame of {names[0]} ({estimator}, accepting confidence >= {min_confidence:g}):")
@@ -298,18 +331,22 @@ def align(
             verdict = "accepted" if r["accepted"] else "REFUSED"
             typer.echo(
                 f"  {r['map']}: x {t['x']:.3f} m, y {t['y']:.3f} m, yaw {math.degrees(t['yaw']):.2f} deg, "
-                f"confidence {r['confidence']:.3f}, {verdict}"
+                f"confidence {r['confidence']:.3f}, {verdict} ({r['how']})"
             )
             for k, alt in enumerate(r["alternatives"], start=1):
                 typer.echo(
                     f"      alternative {k}: x {alt['x']:.3f} m, y {alt['y']:.3f} m, "
                     f"yaw {math.degrees(alt['yaw']):.2f} deg, confidence {alt['confidence']:.3f}"
                 )
+        if len(grids) > 2:
+            typer.echo("  pairs:")
+            for q in pairs:
+                typer.echo(f"    {q['a']} -> {q['b']}: confidence {q['confidence']:.3f}, {q['status']}")
         if overlay is not None:
             typer.echo(f"  overlay: {overlay}")
     refused = [r["map"] for r in rows if not r["accepted"]]
     if refused:
         raise AlignmentRefused(
-            f"alignment refused for {', '.join(refused)}: confidence below {min_confidence:g}; "
-            "give --transform to merge them"
+            f"alignment refused for {', '.join(refused)}: no pair to the placed maps is confident "
+            f"(>= {min_confidence:g}) and consistent; give --transform to merge them"
         )
