@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 
 from mapping import (
+    ConfigError,
     GridmergeError,
     GridSpec,
     MapValueError,
@@ -44,9 +45,9 @@ from mapping import (
     resample,
     resample_onto,
     union_canvas,
-    unknown_name,
     wrap_angle,
 )
+from merge.plugins import ESTIMATOR_GROUP, load_plugin
 
 #: Refuse alignments whose confidence is below this (see :func:`verify`).
 DEFAULT_MIN_CONFIDENCE = 0.7
@@ -463,11 +464,35 @@ ESTIMATORS: dict[str, Callable[[OccupancyGrid, OccupancyGrid], Alignment]] = {
 DEFAULT_ESTIMATOR = "sweep-v0"
 
 
+def resolve_estimator(name: str) -> Callable[[OccupancyGrid, OccupancyGrid], Alignment]:
+    """A built-in estimator by id, or a plug-in (:mod:`merge.plugins`) whose answers are checked."""
+    if name in ESTIMATORS:
+        return ESTIMATORS[name]
+    fn = load_plugin(name, ESTIMATOR_GROUP, "estimator", list(ESTIMATORS))
+    if not callable(fn):
+        raise ConfigError(f"estimator plug-in {name!r} is not callable: {type(fn).__name__}")
+
+    def checked(a: OccupancyGrid, b: OccupancyGrid) -> Alignment:
+        al = fn(a, b)
+        ok = (
+            isinstance(al, Alignment)
+            and isinstance(al.pose, Pose2)
+            and all(math.isfinite(v) for v in al.pose)
+            and 0.0 <= al.confidence <= 1.0
+        )
+        if not ok:
+            raise ConfigError(
+                f"estimator plug-in {name!r} must return an Alignment with a finite pose and a "
+                f"confidence in [0, 1], got {al!r:.120}"
+            )
+        return al
+
+    return checked
+
+
 def estimate(a: OccupancyGrid, b: OccupancyGrid, estimator: str = DEFAULT_ESTIMATOR) -> Alignment:
-    """Estimate the pose of B's frame in A's frame with a registered estimator."""
-    if estimator not in ESTIMATORS:
-        raise MapValueError(unknown_name("estimator", estimator, ESTIMATORS))
-    return ESTIMATORS[estimator](a, b)
+    """Estimate the pose of B's frame in A's frame with a registered estimator or a plug-in."""
+    return resolve_estimator(estimator)(a, b)
 
 
 def canvas_for(grids: list[OccupancyGrid], poses: list[Pose2]) -> GridSpec:

@@ -48,7 +48,7 @@ from merge.align import (
     estimate,
 )
 from merge.consistency import Placement, place_consistently
-from merge.rules import DEFAULT_METHOD, DEFAULT_PARAMS, Fusion, RuleParams, get_rule, merge_aligned
+from merge.rules import DEFAULT_METHOD, DEFAULT_PARAMS, Fusion, MergeRule, RuleParams, get_rule, merge_aligned
 
 _IDENTITY = Pose2(0.0, 0.0, 0.0)
 
@@ -315,7 +315,7 @@ def region_qualities(
 
 def merge_maps(
     grids: Sequence[OccupancyGrid],
-    method: str = DEFAULT_METHOD,
+    method: str | MergeRule = DEFAULT_METHOD,
     *,
     poses: Sequence[Pose2] | None = None,
     estimate_alignment: bool = False,
@@ -342,7 +342,7 @@ def merge_maps(
     source (:attr:`merge.rules.MergeRule.quality`), judged already, so that no
     map is judged twice.
     """
-    rule = get_rule(method)
+    rule = method if isinstance(method, MergeRule) else get_rule(method)
     if len(grids) < 2:
         raise MapValueError(f"merging needs at least two maps, got {len(grids)}")
     for i, g in enumerate(grids):
@@ -382,7 +382,7 @@ def merge_maps(
             for r, g, p in zip(quality.regions, grids, all_poses, strict=True)
         ]
     merged, fusion = merge_aligned(
-        aligned, rule.id, quality=None if rule.quality is None else regions_c, params=params
+        aligned, rule, quality=None if rule.quality is None else regions_c, params=params
     )
     return MergeOutput(
         merged,

@@ -45,7 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid, unknown_name
+from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
+from merge.plugins import RULE_GROUP, load_plugin
 
 
 @dataclass(frozen=True)
@@ -229,6 +230,8 @@ class MergeRule:
     quality: str | None
 
 
+#: Where a rule's region quality comes from: none, the CNN (``quality.score``) or the truth.
+QUALITY_SOURCES = (None, "estimated", "true")
 #: The rules by versioned id; the unversioned names (``naive``, …) mean the latest version.
 RULES: dict[str, MergeRule] = {
     r.id: r
@@ -256,12 +259,18 @@ def get_rule(name: str) -> MergeRule:
     versions = sorted(k for k in RULES if k.rsplit("-v", 1)[0] == name)
     if versions:
         return RULES[versions[-1]]
-    raise ConfigError(unknown_name("merge method", name, [*METHODS, *RULES]))
+    rule = load_plugin(name, RULE_GROUP, "merge method", [*METHODS, *RULES])
+    if not (isinstance(rule, MergeRule) and rule.quality in QUALITY_SOURCES and callable(rule.fuse)):
+        raise ConfigError(
+            f"merge method plug-in {name!r} must be a merge.rules.MergeRule with quality None, "
+            f"'estimated' or 'true', got {rule!r:.120}"
+        )
+    return rule
 
 
 def merge_aligned(
     grids: Sequence[OccupancyGrid],
-    method: str,
+    method: str | MergeRule,
     *,
     quality: Sequence[np.ndarray] | None = None,
     params: RuleParams = DEFAULT_PARAMS,
@@ -276,7 +285,7 @@ def merge_aligned(
     >>> merge_aligned([a, b], "max")[0].trinary().tolist()
     [[100, 0], [100, -1]]
     """
-    rule = get_rule(method)
+    rule = method if isinstance(method, MergeRule) else get_rule(method)
     logodds, known = _stack(grids)
     if rule.quality is None:
         fusion = rule.fuse(logodds, known)
@@ -284,4 +293,13 @@ def merge_aligned(
         if quality is None or len(quality) != len(grids):
             raise ConfigError(f"merge method {method!r} needs one region-quality array per map")
         fusion = rule.fuse(logodds, known, np.stack([np.asarray(q, np.float64) for q in quality]), params)
-    return grids[0].with_logodds(fusion.logodds), fusion
+    if not (
+        isinstance(fusion, Fusion)
+        and np.shape(fusion.logodds) == logodds.shape[1:]
+        and np.shape(fusion.weights) == logodds.shape
+    ):  # a plug-in's contract, checked here once for all rules
+        raise ConfigError(
+            f"merge method {rule.id!r} must return a Fusion with logodds of shape {logodds.shape[1:]} "
+            f"and weights of shape {logodds.shape}, got {type(fusion).__name__}"
+        )
+    return grids[0].with_logodds(np.asarray(fusion.logodds, np.float32)), fusion

@@ -19,10 +19,14 @@ from mapping import (
     Pose2,
     atomic_write_bytes,
     check_writable_dir,
-    unknown_name,
 )
 from merge import DEFAULT_ESTIMATOR, DEFAULT_METHOD, DEFAULT_MIN_CONFIDENCE, ESTIMATORS, METHODS, RuleParams
 from merge.pipeline import CanvasTooLargeError
+
+ESTIMATOR_HELP = (
+    f"{' | '.join(ESTIMATORS)}, or a plug-in (module:attribute, file.py:attribute, or a "
+    "gridmerge.estimators entry point; see docs/merge.md)."
+)
 
 
 @app.command()
@@ -32,7 +36,12 @@ def merge(
     ],
     out: Annotated[Path, typer.Option("--out", help="Merged map YAML to write (its PGM goes beside it).")],
     method: Annotated[
-        str, typer.Option("--method", help=f"{' | '.join(METHODS)} (or a versioned rule id).")
+        str,
+        typer.Option(
+            "--method",
+            help=f"{' | '.join(METHODS)}, a versioned rule id, or a plug-in (module:attribute, "
+            "file.py:attribute, or a gridmerge.rules entry point; see docs/merge.md).",
+        ),
     ] = DEFAULT_METHOD,
     transform: Annotated[
         Path | None,
@@ -44,9 +53,7 @@ def merge(
     estimate: Annotated[
         bool, typer.Option("--estimate", help="Estimate the alignment from the maps.")
     ] = False,
-    estimator: Annotated[
-        str, typer.Option("--estimator", help=" | ".join(ESTIMATORS) + ".")
-    ] = DEFAULT_ESTIMATOR,
+    estimator: Annotated[str, typer.Option("--estimator", help=ESTIMATOR_HELP)] = DEFAULT_ESTIMATOR,
     min_confidence: Annotated[
         float,
         typer.Option("--min-confidence", min=0.0, max=1.0, help="Refuse (exit 3) estimates below this."),
@@ -82,6 +89,7 @@ def merge(
     resampled to the finest.
     """
     from merge import get_rule, merge_maps, read_transforms
+    from merge.align import resolve_estimator
     from merge.pipeline import is_run_document, run_map_to_world
 
     if len(maps) < 2:
@@ -91,6 +99,8 @@ def merge(
     if out.suffix.lower() not in (".yaml", ".yml"):
         raise OutputError("the merged map must be a .yaml path", path=out)
     rule = get_rule(method)
+    if estimate:
+        resolve_estimator(estimator)  # an unknown or broken plug-in is refused before any work
     params = RuleParams(sharpness=sharpness, occupied_share=occupied_share, reject_below=reject_below)
     if rule.quality == "true" and truth is None:
         raise ConfigError(f"merge method {method!r} needs --truth")
@@ -115,7 +125,7 @@ def merge(
     try:
         result = merge_maps(
             grids,
-            rule.id,
+            rule,
             poses=poses,
             estimate_alignment=estimate,
             estimator=estimator,
@@ -236,9 +246,7 @@ def align(
             help="Two or more ROS map YAMLs; each after the first is placed in the first's frame."
         ),
     ],
-    estimator: Annotated[
-        str, typer.Option("--estimator", help=" | ".join(ESTIMATORS) + ".")
-    ] = DEFAULT_ESTIMATOR,
+    estimator: Annotated[str, typer.Option("--estimator", help=ESTIMATOR_HELP)] = DEFAULT_ESTIMATOR,
     min_confidence: Annotated[
         float,
         typer.Option(
@@ -267,13 +275,13 @@ def align(
     overlay is written either way, so that a refusal can be seen.
     """
     from merge import AlignmentRefused
+    from merge.align import resolve_estimator
     from merge.consistency import place_consistently
     from merge.pipeline import overlay_rgb
 
     if len(maps) < 2:
         raise ConfigError(f"align needs at least two maps, got {len(maps)}")
-    if estimator not in ESTIMATORS:
-        raise ConfigError(unknown_name("estimator", estimator, ESTIMATORS))
+    resolve_estimator(estimator)
     if overlay is not None:
         check_writable_dir(overlay.parent if str(overlay.parent) else ".")
     grids = [load_user_map(p, resolution_m=resolution, max_cells=max_cells) for p in maps]

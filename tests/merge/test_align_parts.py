@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mapping import (
+    ConfigError,
     GridSpec,
     MapValueError,
     OccupancyGrid,
@@ -182,7 +183,7 @@ def test_maps_with_too_little_wall_are_refused():
 
 def test_unknown_estimator_and_detector_are_errors():
     g = room()
-    with pytest.raises(MapValueError, match="unknown estimator 'fft'.* valid: sweep-v0, orb-v0, sift-v0"):
+    with pytest.raises(ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, orb-v0, sift-v0"):
         estimate(g, g, "fft")
     with pytest.raises(MapValueError, match="detector must be 'orb' or 'sift'"):
         estimate_features(g, g, detector="surf")
