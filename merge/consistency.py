@@ -35,6 +35,9 @@ CYCLE_TOL_RAD = math.radians(1.5)
 EDGE_SIGMA_CELLS = 2.0
 EDGE_SIGMA_RAD = math.radians(1.0)
 
+#: Pairwise estimates by canonical positions (a < b): the pose of b's frame in a's.
+Pairs = dict[tuple[int, int], Alignment]
+
 
 @dataclass(frozen=True)
 class Pair:
@@ -90,47 +93,20 @@ def place_consistently(
     names = list(names) if names is not None else [f"map {k}" for k in range(n)]
     # Canonical order: map 0, then the others by digest, so that a permutation of them changes nothing.
     order = [0, *sorted(range(1, n), key=lambda k: (_digest(grids[k]), k))]
-    estimates: dict[tuple[int, int], Alignment] = {}  # canonical positions (a < b): b's frame in a's
+    estimates: Pairs = {}
     for a, b in combinations(range(n), 2):
         try:
             estimates[a, b] = estimate(grids[order[a]], grids[order[b]], estimator)
         except AlignmentRefused as exc:  # a map with too little wall to align: no pair of it can be used
             estimates[a, b] = Alignment(Pose2(0.0, 0.0, 0.0), 0.0, estimator, {"refusal": exc.message})
     edges = {e for e, al in estimates.items() if al.confidence >= min_confidence}
-    pose = {e: al.pose for e, al in estimates.items()}
-    dropped: set[tuple[int, int]] = set()
-    while True:
-        broken: dict[tuple[int, int], int] = {}
-        for a, b, c in combinations(range(n), 3):
-            tri = ((a, b), (b, c), (a, c))
-            if all(e in edges for e in tri):
-                dist_m, turn = _cycle_error(pose[a, b], pose[b, c], pose[a, c])
-                if dist_m > cycle_tol_m or turn > cycle_tol_rad:
-                    for e in tri:
-                        broken[e] = broken.get(e, 0) + 1
-        if not broken:
-            break
-        worst = max(broken, key=lambda e: (broken[e], -estimates[e].confidence, e))
-        edges.discard(worst)
-        dropped.add(worst)
-    # The maps joined to map 0, and first poses along the most confident spanning tree (Prim's).
-    placed = {0: Pose2(0.0, 0.0, 0.0)}
-    while True:
-        frontier = [
-            (estimates[e].confidence, e) for e in sorted(edges) if (e[0] in placed) != (e[1] in placed)
-        ]
-        if not frontier:
-            break
-        _, (a, b) = max(frontier, key=lambda t: (t[0], [-v for v in t[1]]))
-        if a in placed:
-            placed[b] = placed[a].compose(pose[a, b])
-        else:
-            placed[a] = placed[b].compose(pose[a, b].inverse())
+    dropped = _drop_broken_cycles(edges, estimates, n, cycle_tol_m, cycle_tol_rad)
+    placed = _spanning_tree_poses(edges, estimates)
     nodes = sorted(placed)
     index = {p: k for k, p in enumerate(nodes)}
     res_m = max(g.resolution_m for g in grids)
     graph = [
-        Edge(index[a], index[b], pose[a, b], EDGE_SIGMA_CELLS * res_m, EDGE_SIGMA_RAD, robust=True)
+        Edge(index[a], index[b], estimates[a, b].pose, EDGE_SIGMA_CELLS * res_m, EDGE_SIGMA_RAD, robust=True)
         for a, b in sorted(edges)
         if a in placed and b in placed
     ]
@@ -157,3 +133,38 @@ def place_consistently(
         for (a, b), al in sorted(estimates.items())
     ]
     return Placement(poses, pairs, how)
+
+
+def _drop_broken_cycles(
+    edges: set[tuple[int, int]], estimates: Pairs, n: int, tol_m: float, tol_rad: float
+) -> set[tuple[int, int]]:
+    """Drop (in place) the edge in most broken triangles, then the least confident, till none is broken."""
+    dropped: set[tuple[int, int]] = set()
+    while True:
+        broken: dict[tuple[int, int], int] = {}
+        for a, b, c in combinations(range(n), 3):
+            tri = ((a, b), (b, c), (a, c))
+            if all(e in edges for e in tri):
+                dist_m, turn = _cycle_error(*(estimates[e].pose for e in tri))
+                if dist_m > tol_m or turn > tol_rad:
+                    for e in tri:
+                        broken[e] = broken.get(e, 0) + 1
+        if not broken:
+            return dropped
+        worst = max(broken, key=lambda e: (broken[e], -estimates[e].confidence, e))
+        edges.discard(worst)
+        dropped.add(worst)
+
+
+def _spanning_tree_poses(edges: set[tuple[int, int]], estimates: Pairs) -> dict[int, Pose2]:
+    """The nodes the edges join to node 0, posed along the most confident spanning tree (Prim's)."""
+    placed = {0: Pose2(0.0, 0.0, 0.0)}
+    while True:
+        frontier = [e for e in sorted(edges) if (e[0] in placed) != (e[1] in placed)]
+        if not frontier:
+            return placed
+        a, b = max(frontier, key=lambda e: (estimates[e].confidence, -e[0], -e[1]))
+        if a in placed:
+            placed[b] = placed[a].compose(estimates[a, b].pose)
+        else:
+            placed[a] = placed[b].compose(estimates[a, b].pose.inverse())
