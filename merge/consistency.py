@@ -51,11 +51,17 @@ class Pair:
 
 @dataclass(frozen=True)
 class Placement:
-    """Where each map lies in map 0's frame (None: left out), the pairs, and per map how it was placed."""
+    """Where each map lies in map 0's frame (None: left out), the pairs, and per map how it was placed.
+
+    ``order`` is the canonical order of the maps (input indices: map 0, then the others by
+    their contents' digest), in which a merge fuses them so that its bytes do not depend on
+    the input order.
+    """
 
     poses: list[Pose2 | None]
     pairs: list[Pair]
     how: list[str]
+    order: list[int]
 
     @property
     def left_out(self) -> list[int]:
@@ -132,7 +138,7 @@ def place_consistently(
         )
         for (a, b), al in sorted(estimates.items())
     ]
-    return Placement(poses, pairs, how)
+    return Placement(poses, pairs, how, order)
 
 
 def _drop_broken_cycles(

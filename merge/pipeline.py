@@ -381,9 +381,19 @@ def merge_maps(
             r if g.spec == canvas else warp_field(r, g.spec, canvas, p)
             for r, g, p in zip(quality.regions, grids, all_poses, strict=True)
         ]
+    # Fused in the placement's canonical order (when estimated), so that the bytes do not depend
+    # on the order maps 1.. were given in; each map's weights are handed back in the input order.
+    fuse_order = list(range(len(grids)))
+    if placement is not None:
+        kept = [k for k, p in enumerate(placement.poses) if p is not None]
+        fuse_order = sorted(fuse_order, key=lambda i: placement.order.index(kept[i]))
     merged, fusion = merge_aligned(
-        aligned, rule, quality=None if rule.quality is None else regions_c, params=params
+        [aligned[i] for i in fuse_order],
+        rule,
+        quality=None if rule.quality is None else [regions_c[i] for i in fuse_order],
+        params=params,
     )
+    fusion = Fusion(fusion.logodds, fusion.weights[np.argsort(fuse_order)])
     return MergeOutput(
         merged,
         rule.id,

@@ -55,6 +55,13 @@ def test_the_copies_are_placed_and_a_map_of_elsewhere_is_left_out(team):
         warnings.simplefilter("ignore")
         again = merge_maps([grids[0], grids[3], grids[2], grids[1]], "max", estimate_alignment=True)
     assert np.array_equal(again.grid.logodds, out.grid.logodds) and again.grid.origin == out.grid.origin
+    assert again.shares == [out.shares[0], out.shares[2], out.shares[1]]  # each map's own, in its place
+    # naive averages in floating point, so its bytes hold only because the fusion's order is fixed.
+    a, b = (
+        merge_maps(g, "naive", poses=None, estimate_alignment=True)
+        for g in (grids[:3], [grids[0], grids[2], grids[1]])
+    )
+    assert np.array_equal(a.grid.logodds, b.grid.logodds)
 
 
 def test_a_pair_that_breaks_a_cycle_is_dropped(team, monkeypatch):
