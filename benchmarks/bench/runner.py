@@ -30,12 +30,20 @@ class BenchConfig:
     seed: int = 0
     scenarios: tuple[str, ...] | None = None
     estimate: bool = False
+    #: The estimator of ``estimate`` (a built-in id or a plug-in, see ``merge.plugins``); None: the default.
+    estimator: str | None = None
     record_trials: int = 3
 
     def __post_init__(self) -> None:
         get_preset(self.preset)
         for s in self.scenarios or ():
             get_scenario(s)
+        if self.estimator is not None:
+            if not self.estimate:
+                raise ConfigError(f"--estimator {self.estimator} needs --estimate")
+            from merge.align import resolve_estimator
+
+            resolve_estimator(self.estimator)  # an unknown or broken plug-in is refused before any work
         if self.seed < 0:
             raise ConfigError(f"--seed must be >= 0, got {self.seed}")
         if self.record_trials < 0:
@@ -44,6 +52,8 @@ class BenchConfig:
     def as_dict(self) -> dict:
         d = asdict(self)
         d["scenarios"] = list(self.scenarios) if self.scenarios else None
+        if self.estimator is None:  # as before estimators could be chosen, so older results resume
+            del d["estimator"]
         return d
 
 
@@ -75,6 +85,7 @@ def run_bench(
     from benchmarks.bench.results import ResultStore, read_rows
     from benchmarks.bench.summary import alignment_summary, summarise, to_markdown
     from benchmarks.bench.trial import load_snapshot, run_trial
+    from merge.align import DEFAULT_ESTIMATOR
 
     check_executor(executor, address)
     if workers < 1:
@@ -90,7 +101,7 @@ def run_bench(
         get_preset(cfg.preset),
         master_seed=cfg.seed,
         scenarios=cfg.scenarios,
-        options={"estimate": cfg.estimate},
+        options={"estimate": cfg.estimate, **({"estimator": cfg.estimator} if cfg.estimator else {})},
     )
     store = ResultStore(out_dir, cfg.as_dict())
     record_dir = out_dir / "record"
@@ -115,7 +126,8 @@ def run_bench(
         f"# gridmerge bench: preset `{cfg.preset}`, seed {cfg.seed}\n\n"
         "ψ is the picture distance to the true map over the cells at least one input observed, every "
         "input placed where it truly was (cells; lower is better); coverage is the share of the true "
-        "free space the merge knows. Transforms: " + ("estimated from the maps." if cfg.estimate else "true.")
+        "free space the merge knows. Transforms: "
+        + (f"estimated from the maps ({cfg.estimator or DEFAULT_ESTIMATOR})." if cfg.estimate else "true.")
     )
     md = to_markdown(summary, header=header, alignment=alignment_summary(rows))
     files = {"trials": store.csv_path, "summary": out_dir / "summary.md"}

@@ -53,7 +53,7 @@ TRUE_ALIGNMENT = {
 }
 
 
-def _inputs(sim, estimate: bool) -> tuple[list[OccupancyGrid], dict]:
+def _inputs(sim, estimate: bool, estimator: str = DEFAULT_ESTIMATOR) -> tuple[list[OccupancyGrid], dict]:
     """The robot maps on the truth's grid, and the row's alignment columns.
 
     With ``estimate``, every map after the first is aligned (none refused on
@@ -63,7 +63,9 @@ def _inputs(sim, estimate: bool) -> tuple[list[OccupancyGrid], dict]:
     if not estimate:
         return [r.map_world for r in sim.robots], TRUE_ALIGNMENT
     own = [r.map for r in sim.robots]
-    rel, alignments = estimate_poses(own, min_confidence=0.0, names=[r.name for r in sim.robots])
+    rel, alignments = estimate_poses(
+        own, estimator=estimator, min_confidence=0.0, names=[r.name for r in sim.robots]
+    )
     anchor = sim.robots[0].map_to_world
     errors = [
         anchor.inverse().compose(r.map_to_world).inverse().compose(p)
@@ -72,7 +74,7 @@ def _inputs(sim, estimate: bool) -> tuple[list[OccupancyGrid], dict]:
     confidences = [al.confidence for al in alignments[1:]]
     merged = all(c >= DEFAULT_MIN_CONFIDENCE for c in confidences)
     columns = {
-        "estimator": DEFAULT_ESTIMATOR,
+        "estimator": estimator,
         "merged": str(int(merged)),
         "align_confidence": ";".join(f"{c:.4f}" for c in confidences),
         "align_error_m": ";".join(f"{math.hypot(e.x, e.y):.4f}" for e in errors),
@@ -100,7 +102,9 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         )
     )
     truth = sim.truth
-    inputs, alignment = _inputs(sim, bool(spec.options.get("estimate")))
+    inputs, alignment = _inputs(
+        sim, bool(spec.options.get("estimate")), spec.options.get("estimator", DEFAULT_ESTIMATOR)
+    )
     # Every map is judged once, by the CNN and by the truth, and each rule takes what it uses.
     reports = [quality.score(g) for g in inputs]
     judged = {

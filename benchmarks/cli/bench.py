@@ -39,6 +39,15 @@ def bench(
         bool,
         typer.Option("--estimate", help="Estimate the transforms from the maps instead of the true ones."),
     ] = False,
+    estimator: Annotated[
+        str | None,
+        typer.Option(
+            "--estimator",
+            help="With --estimate: a built-in estimator id or a plug-in (module:attribute, "
+            "file.py:attribute, or a gridmerge.estimators entry point; see docs/merge.md). "
+            "Default: sweep-v0.",
+        ),
+    ] = None,
     executor: Annotated[
         str, typer.Option(help=f"{' or '.join(EXECUTORS)} (a process pool, or a Ray cluster).")
     ] = EXECUTORS[0],
@@ -64,6 +73,7 @@ def bench(
         seed=seed,
         scenarios=tuple(scenario) if scenario else None,
         estimate=estimate,
+        estimator=estimator,
         record_trials=record_trials,
     )
     rrd_path = None if no_rrd else (rrd or out / "bench.rrd")

@@ -29,3 +29,22 @@ def test_estimated_trial_records_its_alignment_and_keeps_the_true_mask():
             assert float(est["psi_masked_cells"]) > float(true["psi_masked_cells"])
     else:
         assert error_m < 0.5
+
+
+def test_a_plugin_estimator_runs_in_the_benchmark_and_is_checked_first(tmp_path):
+    import pytest
+
+    from benchmarks.bench.runner import BenchConfig, run_bench
+    from mapping import ConfigError
+    from tests.conftest import REPO
+
+    plugin = f"{REPO / 'docs' / 'examples' / 'plugin.py'}:orb_or_sweep"
+    cfg = BenchConfig(preset="smoke", estimate=True, estimator=plugin, record_trials=0)
+    out = run_bench(cfg, tmp_path / "b", workers=1)
+    rows = (tmp_path / "b" / "trials.csv").read_text().splitlines()
+    assert out.ran >= 1 and all(plugin in r for r in rows[1:]) and f"({plugin})" in out.summary_md
+    with pytest.raises(ConfigError, match="needs --estimate"):
+        BenchConfig(preset="smoke", estimator="orb-v0")
+    with pytest.raises(ConfigError, match="unknown estimator 'sweep-v9'"):
+        BenchConfig(preset="smoke", estimate=True, estimator="sweep-v9")
+    assert "estimator" not in BenchConfig(preset="smoke", estimate=True).as_dict()  # older results resume
