@@ -275,3 +275,14 @@ def test_settings_from_text_are_parsed_by_type_and_refused_with_the_value():
     ]:
         with pytest.raises(ConfigError, match=says):
             with_settings(SlamConfig(), bad)
+
+
+def test_the_matcher_degrades_gracefully_as_range_noise_grows():
+    """benchmarks.eval.matcher's measurement, fewer draws: errors grow with sigma but stay small."""
+    from benchmarks.eval.matcher import measure
+
+    rows = measure(seeds=2)
+    assert [r["range_sigma_m"] for r in rows] == [0.0, 0.01, 0.02, 0.04, 0.08]
+    for r in rows:
+        bound_m = 0.02 if r["range_sigma_m"] <= 0.02 else 0.03  # the noise-free test's 0.02 m, then looser
+        assert r["position_m"]["max"] <= bound_m and r["heading_deg"]["max"] <= 0.3, r
