@@ -51,7 +51,9 @@ def load_plugin(name: str, group: str, kind: str, builtins: list[str]):
         try:
             return found[name].load()
         except Exception as exc:  # a broken third-party package: say which, not how it fell over
-            raise ConfigError(f"{kind} plug-in {name!r} ({group}) could not be loaded: {exc}") from None
+            raise ConfigError(
+                f"{kind} plug-in {name!r} ({group}) could not be loaded: {_first_line(exc)}"
+            ) from None
     module_name, _, attribute = name.rpartition(":")
     try:
         if module_name.endswith(".py"):
@@ -67,7 +69,13 @@ def load_plugin(name: str, group: str, kind: str, builtins: list[str]):
     except ConfigError:
         raise
     except Exception as exc:
-        raise ConfigError(f"{kind} plug-in {name!r} could not be imported: {exc}") from None
+        raise ConfigError(f"{kind} plug-in {name!r} could not be imported: {_first_line(exc)}") from None
     if not attribute or not hasattr(module, attribute):
         raise ConfigError(f"{kind} plug-in {name!r}: {module_name} has no attribute {attribute!r}")
     return getattr(module, attribute)
+
+
+def _first_line(exc: Exception) -> str:
+    """An exception as one line (a plug-in's SyntaxError can span several), with its type."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}"

@@ -72,7 +72,7 @@ def test_the_example_estimator_aligns_and_an_entry_point_is_found(tmp_path, caps
 @pytest.mark.parametrize(
     "option, value, says",
     [
-        ("--estimator", "no_such_module:f", "could not be imported"),
+        ("--estimator", "no_such_module:f", "could not be imported: ModuleNotFoundError"),
         ("--estimator", "missing.py:f", "no file missing.py"),
         ("--estimator", f"{PLUGIN}:nothing", "has no attribute 'nothing'"),
         ("--estimator", f"{PLUGIN}:FREE_WINS", "is not callable"),
