@@ -427,5 +427,6 @@ def _placed_or_refuse(placement: Placement, min_confidence: float, names: Sequen
             f"(confidence below {min_confidence:g}, or inconsistent pairs); give --transform instead"
         )
     for k in placement.left_out:
-        warnings.warn(f"{label[k]} left out of the merge: {placement.how[k]}", stacklevel=3)
+        why = placement.how[k].removeprefix("left out: ")
+        warnings.warn(f"{label[k]} left out of the merge: {why}", stacklevel=3)
     return keep
