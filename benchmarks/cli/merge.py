@@ -51,7 +51,12 @@ def merge(
         ),
     ] = None,
     estimate: Annotated[
-        bool, typer.Option("--estimate", help="Estimate the alignment from the maps.")
+        bool,
+        typer.Option(
+            "--estimate",
+            help="Estimate the alignment from the maps: every pair, made consistent; with three or "
+            "more maps, one that no pair places is left out with a warning.",
+        ),
     ] = False,
     estimator: Annotated[str, typer.Option("--estimator", help=ESTIMATOR_HELP)] = DEFAULT_ESTIMATOR,
     min_confidence: Annotated[
