@@ -89,9 +89,11 @@ def merge(
     """Merge maps into OUT.yaml (+ OUT.pgm) in the first map's frame.
 
     Without --transform or --estimate the maps are placed by their YAML
-    origins. Estimated alignments below --min-confidence are refused with exit
-    code 3 and nothing is written. Inputs of different resolutions are
-    resampled to the finest.
+    origins. With --estimate, two maps whose alignment is below
+    --min-confidence are refused with exit code 3 and nothing is written; of
+    three or more, a map that no confident, consistent pair places is left out
+    with a warning (refused when fewer than two are placed). Inputs of
+    different resolutions are resampled to the finest.
     """
     from merge import get_rule, merge_maps, read_transforms
     from merge.align import resolve_estimator
