@@ -64,6 +64,10 @@ class Placement:
     order: list[int]
 
     @property
+    def placed(self) -> list[int]:
+        return [k for k, p in enumerate(self.poses) if p is not None]
+
+    @property
     def left_out(self) -> list[int]:
         return [k for k, p in enumerate(self.poses) if p is None]
 

@@ -353,7 +353,7 @@ def merge_maps(
         raise MapValueError(f"merge method {method!r} needs the true map (--truth)")
     if quality is not None and len(quality.regions) != len(grids):
         raise MapValueError(f"got region quality for {len(quality.regions)} maps, not {len(grids)}")
-    placement = None
+    placement, fuse_order = None, list(range(len(grids)))
     if estimate_alignment:
         placement = place_consistently(grids, estimator=estimator, min_confidence=min_confidence, names=names)
         keep = _placed_or_refuse(placement, min_confidence, names)
@@ -364,6 +364,10 @@ def merge_maps(
                 quality = RegionQuality([quality.regions[k] for k in keep], [quality.scores[k] for k in keep])
         all_poses = [placement.poses[k] for k in keep]
         alignments = [None] + [placement.best_pair(k).alignment for k in keep[1:]]
+        # Fused in the placement's canonical order, so that the bytes do not depend on the order
+        # maps 1.. were given in; each map's weights are handed back in the input order.
+        rank = {k: r for r, k in enumerate(placement.order)}
+        fuse_order = sorted(range(len(keep)), key=lambda i: rank[keep[i]])
     else:
         if poses is not None and len(poses) != len(grids) - 1:
             raise MapValueError(f"got {len(poses)} poses for {len(grids)} maps (one per map after the first)")
@@ -381,12 +385,6 @@ def merge_maps(
             r if g.spec == canvas else warp_field(r, g.spec, canvas, p)
             for r, g, p in zip(quality.regions, grids, all_poses, strict=True)
         ]
-    # Fused in the placement's canonical order (when estimated), so that the bytes do not depend
-    # on the order maps 1.. were given in; each map's weights are handed back in the input order.
-    fuse_order = list(range(len(grids)))
-    if placement is not None:
-        kept = [k for k, p in enumerate(placement.poses) if p is not None]
-        fuse_order = sorted(fuse_order, key=lambda i: placement.order.index(kept[i]))
     merged, fusion = merge_aligned(
         [aligned[i] for i in fuse_order],
         rule,
@@ -415,7 +413,7 @@ def _placed_or_refuse(placement: Placement, min_confidence: float, names: Sequen
     With two maps the refusal is the pair's own (its confidence, or why it could not be estimated).
     """
     label = list(names) if names is not None else [f"map {k}" for k in range(len(placement.poses))]
-    keep = [k for k, p in enumerate(placement.poses) if p is not None]
+    keep = placement.placed
     if len(placement.poses) == 2 and len(keep) < 2:
         al = placement.pairs[0].alignment
         if "refusal" in al.details:

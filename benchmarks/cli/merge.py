@@ -150,7 +150,7 @@ def merge(
         raise CanvasTooLargeError(exc.message, path=transform) from None
     all_names = names
     if result.placement is not None:  # estimated: the lists below hold the placed maps only
-        placed = [k for k, p in enumerate(result.placement.poses) if p is not None]
+        placed = result.placement.placed
         names, grids = [names[k] for k in placed], [grids[k] for k in placed]
     if any(result.resampled):
         which = ", ".join(n for n, r in zip(names, result.resampled, strict=True) if r)

@@ -48,7 +48,7 @@ def test_the_copies_are_placed_and_a_map_of_elsewhere_is_left_out(team):
     pl = out.placement
     assert all(_close(p, t) for p, t in zip(pl.poses[:3], truth, strict=False))
     assert pl.poses[3] is None and pl.left_out == [3] and pl.how[3].startswith("left out")
-    assert pl.how[0] == "reference frame" and "a" in pl.how[1] and "c" in pl.how[1]
+    assert pl.how[0] == "reference frame" and pl.how[1] == "placed with 2 pair(s): a, c"
     assert sorted(p.status for p in pl.pairs) == ["refused"] * 3 + ["used"] * 3
     assert len(out.poses) == 3 and out.poses == pl.poses[:3]
     with warnings.catch_warnings():
