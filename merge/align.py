@@ -27,6 +27,7 @@ is the worst outcome.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -49,29 +50,112 @@ from mapping import (
 )
 from merge.plugins import ESTIMATOR_GROUP, load_plugin
 
-#: Refuse alignments whose confidence is below this (see :func:`verify`).
-DEFAULT_MIN_CONFIDENCE = 0.7
+#: Refuse alignments whose confidence is below this: the smallest threshold that accepts no wrong
+#: alignment on the calibration part of the labelled set (``gridmerge eval align``, docs/merge.md).
+DEFAULT_MIN_CONFIDENCE = 0.68
 #: Maps with fewer occupied cells than this are refused: too little wall to align on.
 MIN_WALL_CELLS = 20
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
 INLIER_RADIUS_CELLS = 2.0
-#: The inlier ratio maps linearly onto [0, 1] between these two (chance agreement of unrelated
-#: maps, measured on real maps, reaches about 0.85; correct alignments give 0.95 and more).
-INLIER_FLOOR, INLIER_FULL = 0.75, 0.95
-#: Below this share of both maps' walls in the overlap, confidence is scaled down linearly.
-MIN_OVERLAP_SHARE = 0.08
-#: A second-best distinct pose scoring this close to the best makes the answer ambiguous.
-AMBIGUITY_MARGIN = 0.15
+#: What the confidence is a function of, in this order (see :func:`confidence_features`).
+CONFIDENCE_FEATURES = (
+    "inlier_logit",
+    "log_overlap_share",
+    "ambiguity",
+    "log_overlap_cells",
+    "log_constraint",
+)
+#: The sign each feature's weight may take: more agreement, overlap and constraint can only raise the
+#: confidence, more ambiguity only lower it, however the calibration cases happen to fall.
+CONFIDENCE_SIGNS = (1, 1, -1, 1, 1)
+
+
+@dataclass(frozen=True)
+class ConfidenceModel:
+    """P(an alignment is right | its verification's figures): a logistic regression.
+
+    Fitted on the calibration part of the labelled set by ``gridmerge eval
+    align``, which reports it beside the shipped one; a hand-set formula would
+    say nothing about how often an accepted alignment is wrong.
+    """
+
+    intercept: float
+    weights: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.weights) != len(CONFIDENCE_FEATURES):
+            raise ValueError(f"{len(CONFIDENCE_FEATURES)} weights needed, got {self.weights!r}")
+
+    def __call__(self, features: np.ndarray) -> np.ndarray:
+        z = self.intercept + np.asarray(features, np.float64) @ np.asarray(self.weights)
+        return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+
+
+#: The shipped confidence model (see :class:`ConfidenceModel`).
+CONFIDENCE_MODEL = ConfidenceModel(-5.083, (1.767, 0.0, -0.352, 0.099, 0.091))
 #: The coarsest level of the sweep has at most this many cells on its longer side.
 COARSE_MAX_SIDE = 160
-#: Rotation step of the coarse sweep.
-SWEEP_STEP_RAD = math.radians(1.0)
 #: Rotation peaks of the sweep that are refined (besides the feature baseline's estimate).
 SWEEP_CANDIDATES = 6
 #: How many clearly different poses an estimate reports beside its answer.
 ALTERNATIVES = 3
-#: Refinement uses at most this many occupied cells of each map per pyramid level.
+#: Refinement uses at most this many occupied cells of each map per pyramid level (sweep-v0).
 MAX_POINTS = 12_000
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What tells one version of the sweep from another (a version pins its answers).
+
+    ``step_rad``: the coarse rotation step; ``coarse_side``: the coarse level's
+    longer side (cells); ``coarse_once``: B is brought to the coarse resolution
+    once and each turned copy drawn from that, instead of from the full map for
+    every rotation; ``fused``: the correlation's five products folded into three
+    transforms of B (the same sum, rounded differently); ``preselect``: only the
+    rotations near the peaks of the wall orientations' correlation are swept,
+    when it has clear peaks (:func:`_rotation_candidates`); ``max_points``: walls
+    used per map and level in the refinement, and ``xtol`` its tolerance (cells,
+    and the turn that moves B's walls by that much); ``kept``: candidates refined
+    beyond the coarsest level (None: all), the others dropped by their agreement there.
+    """
+
+    id: str
+    step_rad: float
+    coarse_side: int
+    coarse_once: bool
+    fused: bool
+    preselect: bool
+    max_points: int
+    xtol: float
+    kept: int | None
+
+
+SWEEPS = {
+    "sweep-v0": SweepConfig(
+        "sweep-v0",
+        step_rad=math.radians(1.0),
+        coarse_side=COARSE_MAX_SIDE,
+        coarse_once=False,
+        fused=False,
+        preselect=False,
+        max_points=MAX_POINTS,
+        xtol=1e-3,
+        kept=None,
+    ),
+    # Several times faster on a 1000 x 1000 pair (benchmarks/perf/align.py); the refinement closes
+    # the coarser step, as the labelled set shows (docs/merge.md).
+    "sweep-v1": SweepConfig(
+        "sweep-v1",
+        step_rad=math.radians(2.0),
+        coarse_side=128,
+        coarse_once=True,
+        fused=True,
+        preselect=True,
+        max_points=3000,
+        xtol=1e-2,
+        kept=3,
+    ),
+}
 
 _IDENTITY = Pose2(0.0, 0.0, 0.0)
 
@@ -119,7 +203,8 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
     a_occ, b_occ = _structure(a.occupied), _structure(bw.occupied)
     d_a, d_b = _distance_to(a_occ), _distance_to(b_occ)
     in_a, in_b = b_occ & a.known, a_occ & bw.known
-    inl = int((in_a & (d_a <= INLIER_RADIUS_CELLS)).sum() + (in_b & (d_b <= INLIER_RADIUS_CELLS)).sum())
+    near_a, near_b = in_a & (d_a <= INLIER_RADIUS_CELLS), in_b & (d_b <= INLIER_RADIUS_CELLS)
+    inl = int(near_a.sum() + near_b.sum())
     conflicts = int(
         (b_occ & a.free & (d_a > INLIER_RADIUS_CELLS)).sum()
         + (a_occ & bw.free & (d_b > INLIER_RADIUS_CELLS)).sum()
@@ -129,7 +214,27 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
         "overlap_occupied": int(in_a.sum() + in_b.sum()),
         "conflicts": conflicts,
         "occupied_total": int(a_occ.sum() + _structure(b.occupied).sum()),
+        "constraint": _constraint(b_occ, near_a) + _constraint(a_occ, near_b),
     }
+
+
+def _constraint(walls: np.ndarray, where: np.ndarray) -> float:
+    """How well the walls at ``where`` pin a translation down: the smaller eigenvalue of the sum of
+    their unit normals' outer products (about the count of walls across the weakest direction).
+
+    Walls that all run one way (a corridor) pin nothing along them, however many
+    agree: the degeneracy that ICP analyses by the same matrix.
+    """
+    if not where.any():
+        return 0.0
+    w = walls.astype(np.float32)
+    gx, gy = cv2.Sobel(w, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(w, cv2.CV_32F, 0, 1, ksize=3)
+    # The structure tensor: its orientation is the wall's normal even on a one-cell wall's ridge.
+    jxx, jyy, jxy = (cv2.GaussianBlur(v, (7, 7), 1.5)[where] for v in (gx * gx, gy * gy, gx * gy))
+    theta = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+    c, s = np.cos(theta), np.sin(theta)
+    m = np.array([[c @ c, c @ s], [c @ s, s @ s]], np.float64)
+    return max(0.0, float(np.linalg.eigvalsh(m)[0]))
 
 
 def _structure(occupied: np.ndarray) -> np.ndarray:
@@ -145,34 +250,48 @@ def _score(agreement: dict) -> float:
     return float(agreement["inliers"] - agreement["conflicts"])
 
 
-def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float = 0.0) -> dict:
-    """The confidence of ``pose`` (B's frame in A's frame) and its parts.
+def confidence_features(figures: dict) -> np.ndarray:
+    """The :data:`CONFIDENCE_FEATURES` of one verification's figures (see :func:`verify`).
 
-    ``confidence = ramp(inlier_ratio) * min(1, overlap_share / MIN_OVERLAP_SHARE)
-    * min(1, (1 - ambiguity) / AMBIGUITY_MARGIN)``, ``ramp`` rising linearly
-    from 0 at :data:`INLIER_FLOOR` to 1 at :data:`INLIER_FULL`, where ``inlier_ratio`` is
-    the share of the overlap's occupied cells near the other map's walls,
-    ``overlap_share`` the share of both maps' occupied cells that lie in the
-    overlap (two maps that only touch along one wall have a small one), and
-    ``ambiguity`` the confidence of the best clearly different candidate pose
-    relative to the chosen one's (0 when unknown). The grids are brought to the finer resolution.
+    The inlier ratio enters as a logit and the overlap as logarithms, so that
+    the model sees a ratio of 0.99 as far better than 0.95.
+    """
+    n = figures["overlap_occupied"]
+    ratio = min(max(figures["inliers"] / n if n else 0.0, 1e-3), 1 - 1e-3)
+    share = max(n / figures["occupied_total"] if figures["occupied_total"] else 0.0, 1e-3)
+    return np.array(
+        [
+            math.log(ratio / (1 - ratio)),
+            math.log(share),
+            figures.get("ambiguity", 0.0),
+            math.log1p(n),
+            math.log1p(figures.get("constraint", 0.0)),
+        ]
+    )
+
+
+def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float = 0.0) -> dict:
+    """The confidence of ``pose`` (B's frame in A's frame) and the figures it comes from.
+
+    The figures: ``inlier_ratio``, the share of the overlap's occupied cells near
+    the other map's walls; ``overlap_share``, the share of both maps' occupied
+    cells that lie in the overlap (two maps that only touch along one wall have
+    a small one); ``ambiguity``, how well the best clearly different candidate
+    pose explains the maps relative to the chosen one (0 when unknown); and the
+    counts of :func:`overlap_agreement`. The confidence is
+    :data:`CONFIDENCE_MODEL` of them. The grids are brought to the finer resolution.
 
     >>> g = OccupancyGrid.from_trinary(np.pad(np.eye(20, dtype=int) * 100, 5), 0.1)
-    >>> verify(g, g, Pose2(0.0, 0.0, 0.0))["confidence"]
+    >>> verify(g, g, Pose2(0.0, 0.0, 0.0))["inlier_ratio"]
     1.0
     """
     a, b = _common_resolution(a, b)
-    agr = overlap_agreement(a, b, pose)
+    agr = overlap_agreement(a, b, pose) | {"ambiguity": float(ambiguity)}
     n = agr["overlap_occupied"]
-    inlier_ratio = agr["inliers"] / n if n else 0.0
-    share = n / agr["occupied_total"] if agr["occupied_total"] else 0.0
-    ramp = min(1.0, max(0.0, (inlier_ratio - INLIER_FLOOR) / (INLIER_FULL - INLIER_FLOOR)))
-    conf = ramp * min(1.0, share / MIN_OVERLAP_SHARE) * min(1.0, (1.0 - ambiguity) / AMBIGUITY_MARGIN)
     return {
-        "confidence": round(float(max(conf, 0.0)), 6),
-        "inlier_ratio": float(inlier_ratio),
-        "overlap_share": float(share),
-        "ambiguity": float(ambiguity),
+        "confidence": round(float(CONFIDENCE_MODEL(confidence_features(agr))), 6),
+        "inlier_ratio": float(agr["inliers"] / n if n else 0.0),
+        "overlap_share": float(n / agr["occupied_total"] if agr["occupied_total"] else 0.0),
         **agr,
     }
 
@@ -306,12 +425,57 @@ def _class_channels(g: OccupancyGrid) -> tuple[np.ndarray, ...]:
 _W_OCC, _W_CONFLICT, _W_FREE = 1.0, 1.0, 0.02
 
 
-def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float) -> list[tuple[float, Pose2]]:
+#: Rotation preselection: peaks of the orientation correlation kept (each with its turn by 180°),
+#: how far around each the sweep looks, and how clear the peaks must be (best over mean: about 4-9
+#: in offices and warehouses, 1.1-1.3 in caves, 1.9 for rasterised circles).
+PRESELECT_PEAKS, PRESELECT_SPAN_RAD, PRESELECT_CLEAR = 4, math.radians(6.0), 2.5
+
+
+def _orientations(g: OccupancyGrid) -> np.ndarray:
+    """Histogram (1 degree bins over [0, 180)) of the wall normals' directions in g's frame."""
+    w = _structure(g.occupied).astype(np.float32)
+    gx, gy = cv2.Sobel(w, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(w, cv2.CV_32F, 0, 1, ksize=3)
+    jxx, jyy, jxy = (cv2.GaussianBlur(v, (7, 7), 1.5) for v in (gx * gx, gy * gy, gx * gy))
+    walls = w > 0
+    theta = 0.5 * np.arctan2(2 * jxy[walls], jxx[walls] - jyy[walls]) + g.origin.yaw
+    hist = np.bincount(np.floor(np.degrees(theta) % 180.0).astype(np.int64) % 180, minlength=180)
+    k = np.exp(-0.5 * (np.arange(-3, 4) / 1.0) ** 2)  # a circular Gaussian blur of one bin
+    return np.convolve(np.concatenate([hist[-3:], hist, hist[:3]]).astype(np.float64), k, "valid")
+
+
+def _rotation_candidates(a: OccupancyGrid, b: OccupancyGrid, step_rad: float) -> np.ndarray | None:
+    """The sweep's rotations near where the walls' orientations of B, turned, meet A's (None: all).
+
+    A turn of B by ψ moves its orientation histogram by ψ (modulo 180°); the
+    circular correlation of the two histograms peaks there, and at ψ + 90° in a
+    building of right angles. Every peak stands for ψ and ψ + 180°. Where the
+    correlation has no clear peak (a cave's curved walls), every rotation is swept.
+    """
+    ha, hb = _orientations(a), _orientations(b)
+    corr = np.fft.irfft(np.fft.rfft(ha) * np.conj(np.fft.rfft(hb)), n=180)  # corr[k]: B turned by k deg
+    if not corr.mean() > 0 or corr.max() < PRESELECT_CLEAR * corr.mean():
+        return None
+    peaks: list[int] = []
+    for k in np.argsort(-corr, kind="stable"):
+        if corr[k] < 0.5 * corr.max() or len(peaks) == PRESELECT_PEAKS:
+            break
+        if all(min(abs(k - j), 180 - abs(k - j)) >= 5 for j in peaks):
+            peaks.append(int(k))
+    angles = np.arange(0.0, 2 * math.pi, step_rad)
+    centres = np.radians([p + half for p in peaks for half in (0.0, 180.0)])
+    near = np.abs(np.angle(np.exp(1j * (angles[:, None] - centres[None, :])))) <= PRESELECT_SPAN_RAD
+    return angles[near.any(axis=1)]
+
+
+def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float, cfg: SweepConfig) -> list[tuple[float, Pose2]]:
     """Every rotation at ``res_m``, every translation by FFT; the best pose per rotation peak."""
     import scipy.fft  # 0.1-0.2 s to import: only when an alignment is estimated
 
     ca = resample_onto(a, union_canvas([a.spec], resolution_m=res_m))
-    angles = np.arange(0.0, 2 * math.pi, SWEEP_STEP_RAD)
+    chosen = _rotation_candidates(a, b, cfg.step_rad) if cfg.preselect else None
+    if cfg.coarse_once:
+        b = resample(b, res_m)
+    angles = np.arange(0.0, 2 * math.pi, cfg.step_rad) if chosen is None else chosen
     rots = [Pose2(0.0, 0.0, float(t)) for t in angles]
     specs = [union_canvas([b.spec], [p], resolution_m=res_m) for p in rots]
     hb = max(s.shape[0] for s in specs)
@@ -319,6 +483,7 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float) -> list[tuple[float
     ha, wa = ca.shape
     shape = (scipy.fft.next_fast_len(ha + hb), scipy.fft.next_fast_len(wa + wb))
     a_occ, a_dil, a_free_s, a_free = (scipy.fft.rfft2(m, s=shape) for m in _class_channels(ca))
+    a_wall = _W_OCC * a_dil - _W_CONFLICT * a_free_s  # what B's walls meet, for the fused form
     best_score = np.empty(len(angles))
     best_pose: list[Pose2] = []
     for k in range(0, len(angles), 45):  # chunks keep the FFT buffers small
@@ -328,12 +493,19 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float) -> list[tuple[float
             cb = resample_onto(b, specs[i], rots[i])
             for c, m in enumerate(_class_channels(cb)):
                 stack[c, j, : m.shape[0], : m.shape[1]] = m
-        b_occ, b_dil, b_free_s, b_free = (np.conj(scipy.fft.rfft2(stack[c], s=shape)) for c in range(4))
-        spec_sum = (
-            _W_OCC * (a_dil * b_occ + a_occ * b_dil)
-            - _W_CONFLICT * (a_free_s * b_occ + a_occ * b_free_s)
-            + _W_FREE * a_free * b_free
-        )
+        if cfg.fused:
+            b_wall = _W_OCC * stack[1] - _W_CONFLICT * stack[2]  # what A's walls meet
+            b_occ, b_wall, b_free = (
+                np.conj(scipy.fft.rfft2(m, s=shape)) for m in (stack[0], b_wall, stack[3])
+            )
+            spec_sum = a_wall * b_occ + a_occ * b_wall + _W_FREE * a_free * b_free
+        else:
+            b_occ, b_dil, b_free_s, b_free = (np.conj(scipy.fft.rfft2(stack[c], s=shape)) for c in range(4))
+            spec_sum = (
+                _W_OCC * (a_dil * b_occ + a_occ * b_dil)
+                - _W_CONFLICT * (a_free_s * b_occ + a_occ * b_free_s)
+                + _W_FREE * a_free * b_free
+            )
         corr = scipy.fft.irfft2(spec_sum, s=shape)  # (chunk, H, W): corr[k] = sum_u A[u + k] B[u]
         flat = corr.reshape(len(chunk), -1)
         idx = flat.argmax(axis=1)
@@ -345,18 +517,20 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float) -> list[tuple[float
             # B canvas cell (r, c) lies on A canvas cell (r + kr, c + kc); both canvases are axis-aligned.
             t = np.array(ca.origin[:2]) - np.array(specs[i].origin[:2]) + res_m * np.array([kc, kr])
             best_pose.append(Pose2(float(t[0]), float(t[1]), float(angles[i])))
-    # Rotation peaks: local maxima of the circular score curve, best first, at least 5 steps apart.
+    # Rotation peaks: local maxima of the circular score curve, best first, at least 5 degrees apart.
     order = np.argsort(-best_score, kind="stable")
     picked: list[int] = []
     for i in order:
-        if all(min(abs(i - j), len(angles) - abs(i - j)) >= 5 for j in picked):
+        if all(abs(wrap_angle(angles[i] - angles[j])) >= math.radians(5.0) - 1e-9 for j in picked):
             picked.append(int(i))
         if len(picked) == SWEEP_CANDIDATES:
             break
     return [(float(best_score[i]), best_pose[i]) for i in picked]
 
 
-def _refine(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> Pose2:
+def _refine(
+    a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, max_points: int = MAX_POINTS, xtol: float = 1e-3
+) -> Pose2:
     """Minimise a symmetric robust chamfer cost over (x, y, yaw), at ``a``'s resolution.
 
     The cost is the mean over both maps' occupied cells of
@@ -367,7 +541,7 @@ def _refine(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> Pose2:
     res = a.resolution_m
     dist_a = _distance_to(a.occupied).astype(np.float32)
     dist_b = _distance_to(b.occupied).astype(np.float32)
-    pts_a, pts_b = _occupied_points(a), _occupied_points(b)
+    pts_a, pts_b = _occupied_points(a, max_points), _occupied_points(b, max_points)
     sigma2 = 1.5**2
     centre = _apply(pose, pts_b).mean(axis=0)
     radius = max(float(np.sqrt(((pts_b - pts_b.mean(axis=0)) ** 2).sum(axis=1).mean())) / res, 1.0)
@@ -398,7 +572,7 @@ def _refine(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> Pose2:
     import scipy.optimize  # 0.5-0.9 s to import: only when an estimate is refined
 
     res_opt = scipy.optimize.minimize(
-        cost, np.zeros(3), method="Powell", options={"xtol": 1e-3, "ftol": 1e-7}
+        cost, np.zeros(3), method="Powell", options={"xtol": xtol, "ftol": 1e-7}
     )
     return pose_of(res_opt.x)
 
@@ -409,55 +583,61 @@ def _distinct(p: Pose2, q: Pose2, centre: np.ndarray, tol_m: float) -> bool:
     return bool(d > tol_m or abs(wrap_angle(p.yaw - q.yaw)) > math.radians(3.0))
 
 
-def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid) -> Alignment:
-    """The default estimator (see the module docstring); deterministic."""
+def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS["sweep-v0"]) -> Alignment:
+    """The sweep (see the module docstring), in the version ``cfg``; deterministic."""
     a, b = _prepare(a, b)
     res = a.resolution_m
     side = max(*a.shape, *b.shape)
-    coarse = max(res, res * side / COARSE_MAX_SIDE)
+    coarse = max(res, res * side / cfg.coarse_side)
     levels = [coarse]
     while levels[-1] / 2 > res * 1.5:
         levels.append(levels[-1] / 2)
     levels.append(res)
-    candidates = [p for _, p in _sweep(a, b, coarse)]
+    candidates = [p for _, p in _sweep(a, b, coarse, cfg)]
     feat_pose, feats = _feature_pose(a, b, "orb")
     if feat_pose is not None:
         candidates.append(feat_pose)
-    pyramid = (
-        [(a, b)] if len(levels) == 1 else [(resample(a, r), resample(b, r)) for r in levels[:-1]] + [(a, b)]
-    )
-    refined = []
-    for pose in candidates:
-        for ga, gb in pyramid:
-            pose = _refine(ga, gb, pose)
-        refined.append((_score(overlap_agreement(a, b, pose)), pose, verify(a, b, pose)["confidence"]))
+    pyramid = [(resample(a, r), resample(b, r)) for r in levels[:-1]]
+    for level, (ga, gb) in enumerate(pyramid):
+        candidates = [_refine(ga, gb, pose, cfg.max_points, cfg.xtol) for pose in candidates]
+        if level == 0 and cfg.kept is not None:  # the best explained at the coarsest level go on
+            candidates = sorted(candidates, key=lambda p: -_score(overlap_agreement(ga, gb, p)))[: cfg.kept]
+    refined = [
+        (_score(overlap_agreement(a, b, p)), p)
+        for p in (_refine(a, b, q, cfg.max_points, cfg.xtol) for q in candidates)
+    ]
     refined.sort(key=lambda sp: -sp[0])
-    best_score, best, best_conf = refined[0]
+    best_score, best = refined[0]
     centre = b.cell_to_world(np.array(b.shape, np.float64) / 2)
     tol_m = max(5 * res, 0.02 * max(b.spec.size_m))
-    # Ambiguity: how well the best clearly different pose explains the maps, relative to the best.
-    distinct = [(p, c) for _, p, c in refined[1:] if _distinct(best, p, centre, tol_m)]
-    others = [c for _, c in distinct]
-    ambiguity = max(others) / best_conf if others and best_conf > 0 else 0.0
-    ver = verify(a, b, best, ambiguity=min(ambiguity, 1.0))
+    # Ambiguity: how well the best clearly different pose explains the maps (agreeing minus
+    # conflicting walls), relative to the best; a figure of the maps alone, so that the
+    # confidence model can be fitted on it.
+    distinct = [(s, p) for s, p in refined[1:] if _distinct(best, p, centre, tol_m)]
+    ambiguity = max(s for s, _ in distinct) / best_score if distinct and best_score > 0 else 0.0
+    ver = verify(a, b, best, ambiguity=min(max(ambiguity, 0.0), 1.0))
     # The clearly different poses, best explained first: what a user checks when an answer is ambiguous.
     alternatives: list[dict] = []
-    for p, c in sorted(distinct, key=lambda pc: -pc[1]):
+    for _, p in distinct:
         if all(_distinct(Pose2(q["x"], q["y"], q["yaw"]), p, centre, tol_m) for q in alternatives):
-            alternatives.append({"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": c})
+            alternatives.append(
+                {"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": verify(a, b, p)["confidence"]}
+            )
+        if len(alternatives) == ALTERNATIVES:
+            break
     details = {
         **ver,
         "levels_m": levels,
         "candidates": len(candidates),
         "orb": feats,
-        "alternatives": alternatives[:ALTERNATIVES],
+        "alternatives": alternatives,
     }
-    return Alignment(best, ver["confidence"], "sweep-v0", details)
+    return Alignment(best, ver["confidence"], cfg.id, details)
 
 
 #: Registered estimators, by versioned id.
 ESTIMATORS: dict[str, Callable[[OccupancyGrid, OccupancyGrid], Alignment]] = {
-    "sweep-v0": estimate_sweep,
+    **{name: functools.partial(estimate_sweep, cfg=cfg) for name, cfg in SWEEPS.items()},
     "orb-v0": lambda a, b: estimate_features(a, b, detector="orb"),
     "sift-v0": lambda a, b: estimate_features(a, b, detector="sift"),
 }

@@ -37,8 +37,10 @@ COLUMNS = (
     "psi_m",
     "omega",
     "coverage",
+    "psi_true_poses_masked_cells",
     "estimator",
     "merged",
+    "placed",
     "align_confidence",
     "align_error_m",
     "align_error_deg",
@@ -58,14 +60,17 @@ def _encode(rows: list[dict]) -> bytes:
     return buf.getvalue().encode("utf-8")
 
 
-def _sort_key(row: dict) -> tuple[int, int]:
-    return int(row["index"]), METHODS.index(row["method"]) if row["method"] in METHODS else len(METHODS)
+def _sort_key(row: dict) -> tuple:
+    """Trial index, then the trial's estimator (twins share an index), then the rule."""
+    rank = METHODS.index(row["method"]) if row["method"] in METHODS else len(METHODS)
+    return int(row["index"]), row["trial"], rank, row["method"]
 
 
 class ResultStore:
     """``DIR/trials.csv`` and ``DIR/bench.json``; the only writer of either."""
 
-    def __init__(self, out_dir: Path, config: dict) -> None:
+    def __init__(self, out_dir: Path, config: dict, methods: Iterable[str] = METHODS) -> None:
+        self.methods = set(methods)
         self.out_dir = Path(out_dir)
         self.csv_path = self.out_dir / "trials.csv"
         self.config_path = self.out_dir / "bench.json"
@@ -117,7 +122,7 @@ class ResultStore:
         methods: dict[str, set[str]] = defaultdict(set)
         for row in rows:
             methods[row["trial"]].add(row["method"])
-        incomplete = sorted(t for t, m in methods.items() if m != set(METHODS))
+        incomplete = sorted(t for t, m in methods.items() if m != self.methods)
         if incomplete:
             warnings.warn(
                 f"{self.csv_path}: dropping {len(incomplete)} incomplete trials, to be run again: "
@@ -144,9 +149,19 @@ class ResultStore:
 def _parse(row: dict) -> dict:
     """A row with its numbers parsed (raises on a damaged row)."""
     out = dict(row)
-    for k in ("psi_masked_cells", "psi_masked_m", "psi_cells", "psi_m", "omega", "coverage", "time_s"):
+    for k in (
+        "psi_masked_cells",
+        "psi_masked_m",
+        "psi_cells",
+        "psi_m",
+        "omega",
+        "coverage",
+        "psi_true_poses_masked_cells",
+        "time_s",
+    ):
         out[k] = float(row[k])
     out["merged"] = bool(int(row["merged"]))
+    out["placed"] = tuple(bool(int(v)) for v in row["placed"].split(";")) if row["placed"] else ()
     for k in ("align_confidence", "align_error_m", "align_error_deg"):
         out[k] = tuple(float(v) for v in row[k].split(";")) if row[k] else ()
     out["index"] = int(row["index"])

@@ -10,6 +10,7 @@ in ``DIR/record/`` so that a resumed run still records its first trials.
 
 from __future__ import annotations
 
+import re
 import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -29,31 +30,50 @@ class BenchConfig:
     preset: str = "quick"
     seed: int = 0
     scenarios: tuple[str, ...] | None = None
+    #: Place every scenario's maps with estimators, even where the scenario knows the true poses.
     estimate: bool = False
-    #: The estimator of ``estimate`` (a built-in id or a plug-in, see ``merge.plugins``); None: the default.
-    estimator: str | None = None
+    #: Estimators run beside the scenarios' own (built-in ids or plug-ins, see ``merge.plugins``);
+    #: with ``estimate`` and none given, the default estimator.
+    estimators: tuple[str, ...] = ()
+    #: Merge-rule plug-ins run beside the built-in rules.
+    methods: tuple[str, ...] = ()
     record_trials: int = 3
 
     def __post_init__(self) -> None:
         get_preset(self.preset)
         for s in self.scenarios or ():
             get_scenario(s)
-        if self.estimator is not None:
-            if not self.estimate:
-                raise ConfigError(f"--estimator {self.estimator} needs --estimate")
-            from merge.align import resolve_estimator
+        from merge import METHODS, get_rule
+        from merge.align import resolve_estimator
 
-            resolve_estimator(self.estimator)  # an unknown or broken plug-in is refused before any work
+        for name in self.estimators:
+            resolve_estimator(name)  # an unknown or broken plug-in is refused before any work
+        for name in self.methods:
+            if name in METHODS:
+                raise ConfigError(f"--method {name} is a built-in rule, which every trial runs already")
+            get_rule(name)
         if self.seed < 0:
             raise ConfigError(f"--seed must be >= 0, got {self.seed}")
         if self.record_trials < 0:
             raise ConfigError(f"--record-trials must be >= 0, got {self.record_trials}")
 
+    @property
+    def placed_by(self) -> tuple[str, ...]:
+        """The estimators of every trial beside the scenarios' own."""
+        if self.estimate and not self.estimators:
+            from merge.align import DEFAULT_ESTIMATOR
+
+            return (DEFAULT_ESTIMATOR,)
+        return self.estimators
+
     def as_dict(self) -> dict:
         d = asdict(self)
         d["scenarios"] = list(self.scenarios) if self.scenarios else None
-        if self.estimator is None:  # as before estimators could be chosen, so older results resume
-            del d["estimator"]
+        for k in ("estimators", "methods"):  # left out when empty, so that older results resume
+            if d[k]:
+                d[k] = list(d[k])
+            else:
+                del d[k]
         return d
 
 
@@ -85,7 +105,7 @@ def run_bench(
     from benchmarks.bench.results import ResultStore, read_rows
     from benchmarks.bench.summary import alignment_summary, summarise, to_markdown
     from benchmarks.bench.trial import load_snapshot, run_trial
-    from merge.align import DEFAULT_ESTIMATOR
+    from merge import METHODS
 
     check_executor(executor, address)
     if workers < 1:
@@ -101,9 +121,11 @@ def run_bench(
         get_preset(cfg.preset),
         master_seed=cfg.seed,
         scenarios=cfg.scenarios,
-        options={"estimate": cfg.estimate, **({"estimator": cfg.estimator} if cfg.estimator else {})},
+        estimators=cfg.placed_by,
+        estimate=cfg.estimate,
+        options={"methods": cfg.methods} if cfg.methods else {},
     )
-    store = ResultStore(out_dir, cfg.as_dict())
+    store = ResultStore(out_dir, cfg.as_dict(), methods=(*METHODS, *cfg.methods))
     record_dir = out_dir / "record"
     recorded = {s.key for s in specs[: cfg.record_trials]} if rrd is not None else set()
     todo = [
@@ -126,8 +148,9 @@ def run_bench(
         f"# gridmerge bench: preset `{cfg.preset}`, seed {cfg.seed}\n\n"
         "ψ is the picture distance to the true map over the cells at least one input observed, every "
         "input placed where it truly was (cells; lower is better); coverage is the share of the true "
-        "free space the merge knows. Transforms: "
-        + (f"estimated from the maps ({cfg.estimator or DEFAULT_ESTIMATOR})." if cfg.estimate else "true.")
+        "free space the merge knows. A table titled `scenario / estimator` places the maps with that "
+        "estimator (`ψ, true poses`: the same trials and rules with the true transforms); the others "
+        "use the true transforms."
     )
     md = to_markdown(summary, header=header, alignment=alignment_summary(rows))
     files = {"trials": store.csv_path, "summary": out_dir / "summary.md"}
@@ -143,4 +166,6 @@ def run_bench(
 
 
 def _snapshot(record_dir: Path, spec) -> Path:
-    return record_dir / f"trial_{spec.index:05d}.npz"
+    """Where a recorded trial's snapshot goes: by index, and estimator for a twin placed by one."""
+    tail = "" if spec.estimator is None else "_" + re.sub(r"[^A-Za-z0-9.-]+", "_", spec.estimator)
+    return record_dir / f"trial_{spec.index:05d}{tail}.npz"

@@ -31,6 +31,9 @@ class Scenario:
     noise_sets: tuple[tuple[float, ...], ...]
     worlds: tuple[str, ...] = WORLDS
     mapper: str = "odometry-v0"
+    #: Unknown poses: each trial is run once per estimator, which places the maps from their
+    #: contents (empty: the true transforms).
+    estimators: tuple[str, ...] = ()
 
     @property
     def robots(self) -> int:
@@ -62,7 +65,18 @@ SCENARIOS: dict[str, Scenario] = {
     )
     for team, (text, noise_sets) in _TEAMS.items()
 }
-_V2 = tuple(s for s in SCENARIOS if s.endswith("-v2"))
+#: Unknown poses: three robots of the lived-in worlds, mapping with graph-v1, whose maps are placed by
+#: an estimator (sweep-v0, and orb-v0, the multirobot_map_merge baseline, side by side).
+SCENARIOS["unknown-poses-v0"] = Scenario(
+    "unknown-poses-v0",
+    "three robots, poses unknown: placed from their maps (graph-v1, lived-in worlds)",
+    ((0.1, 0.3, 0.5), (0.2, 0.4, 0.2), (0.0, 0.5, 0.3)),
+    LIVED_IN_WORLDS,
+    "graph-v1",
+    ("sweep-v0", "orb-v0"),
+)
+#: Scenarios are appended to a preset, never inserted: a trial's seeds depend on its place in it.
+_QUICK = (*(s for s in SCENARIOS if s.endswith("-v2")), "unknown-poses-v0")
 
 
 @dataclass(frozen=True)
@@ -79,8 +93,8 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     p.name: p
     for p in (
-        Preset("quick", _V2, trials_per_world=4, duration_s=40.0),
-        Preset("full", _V2, trials_per_world=40, duration_s=90.0),
+        Preset("quick", _QUICK, trials_per_world=4, duration_s=40.0),
+        Preset("full", _QUICK, trials_per_world=40, duration_s=90.0),
         # For tests and smoke checks: one scenario, one world, a few short trials.
         Preset("smoke", ("hetero-pair-v0",), trials_per_world=3, duration_s=15.0, worlds=("office-v0",)),
     )
@@ -99,11 +113,14 @@ class TrialSpec:
     noise_levels: tuple[float, ...]
     duration_s: float
     mapper: str = "odometry-v0"
+    #: The estimator that places the maps; None: the true transforms.
+    estimator: str | None = None
     options: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
     def key(self) -> str:
-        return f"{self.scenario}/{self.world}/{self.index}"
+        base = f"{self.scenario}/{self.world}/{self.index}"
+        return base if self.estimator is None else f"{base}/{self.estimator}"
 
 
 def get_scenario(scenario_id: str) -> Scenario:
@@ -121,15 +138,28 @@ def get_preset(name: str) -> Preset:
 
 
 def expand(
-    preset: Preset, *, master_seed: int = 0, scenarios: tuple[str, ...] | None = None, options=None
+    preset: Preset,
+    *,
+    master_seed: int = 0,
+    scenarios: tuple[str, ...] | None = None,
+    estimators: tuple[str, ...] = (),
+    estimate: bool = False,
+    options=None,
 ) -> list[TrialSpec]:
     """All trials of a preset, in a fixed order, with seeds spawned from ``master_seed``.
+
+    A scenario of unknown poses (or every scenario, with ``estimate``) gives one
+    trial per estimator, its own and ``estimators``, all on the same seeds, so
+    that the estimators are compared on the same maps. Trial indices number the
+    simulations: a trial and its twins placed by other estimators share one.
 
     >>> specs = expand(get_preset("smoke"), master_seed=7)
     >>> [s.key for s in specs]
     ['hetero-pair-v0/office-v0/0', 'hetero-pair-v0/office-v0/1', 'hetero-pair-v0/office-v0/2']
     >>> specs == expand(get_preset("smoke"), master_seed=7)
     True
+    >>> [s.key for s in expand(get_preset("smoke"), estimators=("orb-v0",), estimate=True)][:1]
+    ['hetero-pair-v0/office-v0/0/orb-v0']
     """
     chosen = [get_scenario(s) for s in (scenarios or preset.scenarios)]
     plan = [
@@ -144,7 +174,9 @@ def expand(
         # Benchmark worlds and robots use the evaluation seeds (>= EVAL_SEED_MIN), which
         # no training data is ever generated from.
         world_seed, seed = (EVAL_SEED_MIN + int(v) for v in child.generate_state(2) % EVAL_SEED_MIN)
-        specs.append(
+        unknown = bool(sc.estimators) or estimate
+        placed_by = tuple(dict.fromkeys((*sc.estimators, *estimators))) if unknown else (None,)
+        specs += [
             TrialSpec(
                 index=index,
                 scenario=sc.id,
@@ -154,7 +186,9 @@ def expand(
                 noise_levels=sc.noise_sets[k % len(sc.noise_sets)],
                 duration_s=preset.duration_s,
                 mapper=sc.mapper,
+                estimator=estimator,
                 options=dict(options or {}),
             )
-        )
+            for estimator in placed_by
+        ]
     return specs

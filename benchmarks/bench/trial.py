@@ -27,18 +27,10 @@ from pathlib import Path
 import numpy as np
 
 import quality
+from benchmarks.bench.placement import alignment_errors, local_placement
 from benchmarks.bench.scenarios import TrialSpec
 from mapping import OccupancyGrid, Pose2, atomic_write_bytes, resample_onto
-from merge import (
-    DEFAULT_ESTIMATOR,
-    DEFAULT_MIN_CONFIDENCE,
-    METHODS,
-    RegionQuality,
-    estimate_poses,
-    get_rule,
-    merge_maps,
-    region_qualities,
-)
+from merge import METHODS, RegionQuality, get_rule, merge_maps, place_consistently, region_qualities
 from quality.metrics import acceptance_index, picture_distance
 from quality.score import heatmap_rgb
 from sim import SimConfig, run_simulation
@@ -47,50 +39,111 @@ from sim import SimConfig, run_simulation
 TRUE_ALIGNMENT = {
     "estimator": "true",
     "merged": "1",
+    "placed": "",
     "align_confidence": "",
     "align_error_m": "",
     "align_error_deg": "",
 }
 
 
-def _inputs(sim, estimate: bool, estimator: str = DEFAULT_ESTIMATOR) -> tuple[list[OccupancyGrid], dict]:
-    """The robot maps on the truth's grid, and the row's alignment columns.
+def _placed_inputs(sim, estimator: str) -> tuple[list[OccupancyGrid], dict]:
+    """The maps an estimator places, on the truth's grid, and the row's alignment columns.
 
-    With ``estimate``, every map after the first is aligned (none refused on
-    the way, so each gets its confidence and error), and the team is merged
-    only when every alignment reaches :data:`merge.DEFAULT_MIN_CONFIDENCE`.
+    The maps are placed as ``gridmerge merge --estimate`` places them
+    (:func:`merge.place_consistently`); robot 0's true transform anchors the
+    team. Each other map's error is taken against where its SLAM map truly
+    lies where it overlaps the others (:func:`benchmarks.bench.placement.local_placement`),
+    at the centroid of its walls.
     """
-    if not estimate:
-        return [r.map_world for r in sim.robots], TRUE_ALIGNMENT
     own = [r.map for r in sim.robots]
-    rel, alignments = estimate_poses(
-        own, estimator=estimator, min_confidence=0.0, names=[r.name for r in sim.robots]
-    )
-    anchor = sim.robots[0].map_to_world
-    errors = [
-        anchor.inverse().compose(r.map_to_world).inverse().compose(p)
-        for r, p in zip(sim.robots[1:], rel[1:], strict=True)
+    placement = place_consistently(own, estimator=estimator, names=[r.name for r in sim.robots])
+    known = [r.map_world.known for r in sim.robots]
+    fits = [
+        local_placement(
+            r, known[k] & np.logical_or.reduce([m for j, m in enumerate(known) if j != k]), sim.truth
+        )
+        for k, r in enumerate(sim.robots)
     ]
-    confidences = [al.confidence for al in alignments[1:]]
-    merged = all(c >= DEFAULT_MIN_CONFIDENCE for c in confidences)
+    confidences, err_m, err_deg = [], [], []
+    for k in range(1, len(own)):
+        best = placement.best_pair(k)
+        pairs = [p.alignment.confidence for p in placement.pairs if k in (p.i, p.j)]
+        confidences.append(best.alignment.confidence if best is not None else max(pairs, default=0.0))
+        pose = placement.poses[k]
+        m, rad = (
+            alignment_errors(own[k], pose, fits[0].inverse().compose(fits[k]))
+            if pose is not None
+            else (math.nan, math.nan)
+        )
+        err_m.append(m)
+        err_deg.append(math.degrees(rad))
     columns = {
         "estimator": estimator,
-        "merged": str(int(merged)),
+        "merged": str(int(len(placement.placed) >= 2)),
+        "placed": ";".join(str(int(p is not None)) for p in placement.poses),
         "align_confidence": ";".join(f"{c:.4f}" for c in confidences),
-        "align_error_m": ";".join(f"{math.hypot(e.x, e.y):.4f}" for e in errors),
-        "align_error_deg": ";".join(f"{abs(math.degrees(e.yaw)):.3f}" for e in errors),
+        "align_error_m": ";".join(f"{v:.4f}" for v in err_m),
+        "align_error_deg": ";".join(f"{v:.3f}" for v in err_deg),
     }
-    if not merged:
-        return [sim.robots[0].map_world], columns
-    return [
-        resample_onto(g, sim.truth.spec, anchor.compose(p)) for g, p in zip(own, rel, strict=True)
-    ], columns
+    anchor = sim.robots[0].map_to_world
+    inputs = [
+        resample_onto(own[k], sim.truth.spec, anchor.compose(placement.poses[k]))
+        for k in placement.order
+        if placement.poses[k] is not None
+    ]
+    return inputs, columns
 
 
-def run_trial(spec: TrialSpec) -> list[dict]:
-    """The trial's rows, one per merge rule (see :data:`benchmarks.bench.results.COLUMNS`)."""
-    t0 = time.perf_counter()
-    sim = run_simulation(
+def _merge_all(inputs: list[OccupancyGrid], truth: OccupancyGrid, methods) -> tuple[dict, list]:
+    """Every rule's merge of ``inputs`` (each map judged once, by the CNN and by the truth)."""
+    reports = [quality.score(g) for g in inputs]
+    judged = {
+        "estimated": RegionQuality([r.region for r in reports], [r.score for r in reports]),
+        "true": region_qualities(inputs, "true", truth=truth),
+    }
+    merged = {}
+    for method in methods:
+        t1 = time.perf_counter()
+        if len(inputs) == 1:
+            grid = inputs[0]
+        else:
+            source = get_rule(method).quality
+            grid = merge_maps(inputs, method, quality=None if source is None else judged[source]).grid
+        merged[method] = (grid, time.perf_counter() - t1)
+    return merged, reports
+
+
+def trial_columns(spec: TrialSpec) -> dict:
+    """The columns that name a trial."""
+    return {
+        "trial": spec.key,
+        "index": spec.index,
+        "scenario": spec.scenario,
+        "world": spec.world,
+        "world_seed": spec.world_seed,
+        "seed": spec.seed,
+        "noise_levels": ";".join(f"{v:g}" for v in spec.noise_levels),
+    }
+
+
+def judge(truth: OccupancyGrid, grid: OccupancyGrid, observed: np.ndarray) -> dict:
+    """A merge (on the truth's grid) against the truth: ψ over ``observed`` and over all, ω, coverage."""
+    masked = picture_distance(truth, grid, mask=observed)
+    full = picture_distance(truth, grid)
+    free = truth.free
+    return {
+        "psi_masked_cells": repr(masked.psi_cells),
+        "psi_masked_m": repr(masked.psi_m),
+        "psi_cells": repr(full.psi_cells),
+        "psi_m": repr(full.psi_m),
+        "omega": repr(acceptance_index(truth, grid)),
+        "coverage": repr(float((grid.known & free).sum() / max(1, int(free.sum())))),
+    }
+
+
+def simulate(spec: TrialSpec):
+    """The trial's simulation (the same for every estimator of it)."""
+    return run_simulation(
         SimConfig(
             world=spec.world,
             world_seed=spec.world_seed,
@@ -101,58 +154,47 @@ def run_trial(spec: TrialSpec) -> list[dict]:
             mapper=spec.mapper,
         )
     )
-    truth = sim.truth
-    inputs, alignment = _inputs(
-        sim, bool(spec.options.get("estimate")), spec.options.get("estimator", DEFAULT_ESTIMATOR)
-    )
-    # Every map is judged once, by the CNN and by the truth, and each rule takes what it uses.
-    reports = [quality.score(g) for g in inputs]
-    judged = {
-        "estimated": RegionQuality([r.region for r in reports], [r.score for r in reports]),
-        "true": region_qualities(inputs, "true", truth=truth),
-    }
-    # The mask of every estimator alike: what the robots observed, each placed where it truly was.
-    observed = np.logical_or.reduce([r.map_world.known for r in sim.robots])
-    truth_free = truth.free
-    input_psi = [picture_distance(truth, g, mask=observed).psi_cells for g in inputs]
-    t_common = time.perf_counter() - t0
 
-    rows, merged = [], {}
-    for method in METHODS:
-        t1 = time.perf_counter()
-        if len(inputs) == 1:
-            grid = inputs[0]
-        else:
-            source = get_rule(method).quality
-            grid = merge_maps(inputs, method, quality=None if source is None else judged[source]).grid
-        masked = picture_distance(truth, grid, mask=observed)
-        full = picture_distance(truth, grid)
-        merged[method] = grid
+
+def run_trial(spec: TrialSpec) -> list[dict]:
+    """The trial's rows, one per merge rule (see :data:`benchmarks.bench.results.COLUMNS`)."""
+    t0 = time.perf_counter()
+    sim = simulate(spec)
+    truth = sim.truth
+    methods = (*METHODS, *spec.options.get("methods", ()))
+    true_inputs = [r.map_world for r in sim.robots]
+    if spec.estimator is None:
+        inputs, alignment = true_inputs, TRUE_ALIGNMENT
+    else:
+        inputs, alignment = _placed_inputs(sim, spec.estimator)
+    merged, reports = _merge_all(inputs, truth, methods)
+    # The mask of every estimator alike: what the robots observed, each placed where it truly was.
+    observed = np.logical_or.reduce([g.known for g in true_inputs])
+    with_true = merged if spec.estimator is None else _merge_all(true_inputs, truth, methods)[0]
+    input_psi = [picture_distance(truth, g, mask=observed).psi_cells for g in inputs]
+    t_common = time.perf_counter() - t0 - sum(t for _, t in merged.values())
+
+    rows = []
+    for method in methods:
+        grid, t_merge = merged[method]
         rows.append(
             {
-                "trial": spec.key,
-                "index": spec.index,
-                "scenario": spec.scenario,
-                "world": spec.world,
-                "world_seed": spec.world_seed,
-                "seed": spec.seed,
-                "noise_levels": ";".join(f"{v:g}" for v in spec.noise_levels),
+                **trial_columns(spec),
                 "method": method,
-                "psi_masked_cells": repr(masked.psi_cells),
-                "psi_masked_m": repr(masked.psi_m),
-                "psi_cells": repr(full.psi_cells),
-                "psi_m": repr(full.psi_m),
-                "omega": repr(acceptance_index(truth, grid)),
-                "coverage": repr(float((grid.known & truth_free).sum() / max(1, int(truth_free.sum())))),
+                **judge(truth, grid, observed),
+                "psi_true_poses_masked_cells": repr(
+                    picture_distance(truth, with_true[method][0], mask=observed).psi_cells
+                ),
                 **alignment,
                 "input_psi_masked_cells": ";".join(repr(v) for v in input_psi),
                 "input_quality": ";".join("" if r.score is None else repr(r.score) for r in reports),
-                "time_s": f"{t_common + time.perf_counter() - t1:.3f}",
+                "time_s": f"{t_common + t_merge:.3f}",
             }
         )
     snapshot = spec.options.get("snapshot")
     if snapshot:
-        save_snapshot(Path(snapshot), spec, truth, inputs, reports, merged, rows)
+        grids = {m: g for m, (g, _) in merged.items()}
+        save_snapshot(Path(snapshot), spec, truth, inputs, reports, grids, rows)
     return rows
 
 

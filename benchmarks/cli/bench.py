@@ -12,9 +12,17 @@ from benchmarks.bench.runner import DEFAULT_OUT, BenchConfig
 from benchmarks.bench.scenarios import PRESETS
 from benchmarks.cli.app import JsonOpt, app, emit_json, err_console, progress_bar
 
+bench_app = typer.Typer(
+    name="bench",
+    help="The merge benchmark (run with no command), and frozen case sets for other tools.",
+    rich_markup_mode=None,
+)
+app.add_typer(bench_app)
 
-@app.command()
+
+@bench_app.callback(invoke_without_command=True)
 def bench(
+    ctx: typer.Context,
     preset: Annotated[
         str, typer.Option(help=f"Sweep size: {', '.join(PRESETS)} (quick: a few minutes on 2 cores).")
     ] = BenchConfig.preset,
@@ -37,15 +45,27 @@ def bench(
     ] = BenchConfig.seed,
     estimate: Annotated[
         bool,
-        typer.Option("--estimate", help="Estimate the transforms from the maps instead of the true ones."),
+        typer.Option(
+            "--estimate",
+            help="Place every scenario's maps with estimators (--estimator, default sweep-v0) instead "
+            "of the true transforms. Scenarios of unknown poses (unknown-poses-v0) always do.",
+        ),
     ] = False,
     estimator: Annotated[
-        str | None,
+        list[str] | None,
         typer.Option(
             "--estimator",
-            help="With --estimate: a built-in estimator id or a plug-in (module:attribute, "
-            "file.py:attribute, or a gridmerge.estimators entry point; see docs/merge.md). "
-            "Default: sweep-v0.",
+            help="An estimator to run beside the scenarios' own (repeatable): a built-in id or a "
+            "plug-in (module:attribute, file.py:attribute, or a gridmerge.estimators entry point; "
+            "see docs/merge.md). Each one gets its own trials, on the same seeds.",
+        ),
+    ] = None,
+    method: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--method",
+            help="A merge-rule plug-in to run beside the built-in rules (repeatable): module:attribute, "
+            "file.py:attribute, or a gridmerge.rules entry point (see docs/merge.md).",
         ),
     ] = None,
     executor: Annotated[
@@ -58,14 +78,21 @@ def bench(
     ] = False,
     json_out: JsonOpt = False,
 ) -> None:
-    """Compare the merge rules (naive, max, weighted, reject, oracle) against the truth.
+    """Compare the merge rules (naive, max, weighted, reject, oracle) and the estimators against the truth.
 
     Each trial simulates a team, scores every robot map with the default
     quality model, merges with every rule and measures ψ to the true map.
+    Where poses are unknown, each estimator places the maps in a trial of its
+    own, and the summary counts right, wrong and refused placements.
     Results go to OUT/trials.csv (one row per trial and rule, written after
     every trial, so a rerun resumes), OUT/summary.md and two plots; the
     recording opens with ``rerun OUT/bench.rrd``.
+
+    ``gridmerge bench export DIR`` writes the cases for other tools and
+    ``gridmerge bench import DIR MERGED`` judges their merges on the same tables.
     """
+    if ctx.invoked_subcommand is not None:
+        return
     from benchmarks.bench.runner import run_bench
 
     cfg = BenchConfig(
@@ -73,7 +100,8 @@ def bench(
         seed=seed,
         scenarios=tuple(scenario) if scenario else None,
         estimate=estimate,
-        estimator=estimator,
+        estimators=tuple(estimator or ()),
+        methods=tuple(method or ()),
         record_trials=record_trials,
     )
     rrd_path = None if no_rrd else (rrd or out / "bench.rrd")
@@ -107,3 +135,69 @@ def bench(
         typer.echo(
             f"recording: {outcome.files['recording']}  (open it with: rerun {outcome.files['recording']})"
         )
+
+
+@bench_app.command("export")
+def export(
+    out: Annotated[Path, typer.Argument(help="An empty folder for the cases and their manifest.")],
+    preset: Annotated[str, typer.Option(help=f"Which trials: {', '.join(PRESETS)}.")] = "smoke",
+    scenario: Annotated[
+        list[str] | None, typer.Option("--scenario", help="Only these scenario ids (repeatable).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Master seed, as for the benchmark.")] = BenchConfig.seed,
+    workers: Annotated[int, typer.Option(min=1, help="Parallel simulations.")] = 2,
+    json_out: JsonOpt = False,
+) -> None:
+    """Write a frozen set of cases: the benchmark's simulations, for other merging tools.
+
+    Per case (one per simulation of the preset, on the benchmark's seeds):
+    CASE/robot_K.yaml + .pgm (each robot's map in its own frame, as a robot
+    publishes it), CASE/truth.yaml + .pgm, and in OUT/manifest.json every map's
+    true transform into map 0's frame. A tool such as ROS multirobot_map_merge
+    merges each case and writes MERGED/CASE.yaml in map 0's frame; then
+    ``gridmerge bench import OUT MERGED`` judges those merges.
+    """
+    from benchmarks.bench.cases import case_specs, export_cases
+
+    with progress_bar(
+        "cases", len(case_specs(preset, seed, tuple(scenario) if scenario else None))
+    ) as advance:
+        manifest = export_cases(
+            out,
+            preset=preset,
+            seed=seed,
+            scenarios=tuple(scenario) if scenario else None,
+            workers=workers,
+            progress=advance,
+        )
+    if json_out:
+        emit_json({"out": str(out), "cases": len(manifest["cases"])})
+        return
+    typer.echo(f"{len(manifest['cases'])} cases in {out}/ (manifest.json; merges go in MERGED/CASE.yaml)")
+
+
+@bench_app.command("import")
+def import_(
+    cases: Annotated[Path, typer.Argument(help="A folder written by `gridmerge bench export`.")],
+    merged: Annotated[
+        Path, typer.Argument(help="The tool's merges: MERGED/CASE.yaml (map_server files, map 0's frame).")
+    ],
+    name: Annotated[str, typer.Option("--name", help="The tool's name in the tables.")] = "external",
+    out: Annotated[Path, typer.Option("--out", help="Folder for trials.csv and summary.md.")] = Path(
+        "gridmerge-results/import"
+    ),
+    json_out: JsonOpt = False,
+) -> None:
+    """Judge another tool's merges of an exported case set on the benchmark's tables.
+
+    ψ over the cells some input observed, every input placed by its true
+    transform, as the benchmark judges its own rules; a case with no merge
+    counts as refused (robot 0's map alone). Writes OUT/trials.csv and OUT/summary.md.
+    """
+    from benchmarks.bench.cases import import_merges
+
+    rows, md = import_merges(cases, merged, name, out)
+    if json_out:
+        emit_json({"out": str(out), "cases": len(rows), "merged": sum(r["merged"] for r in rows)})
+        return
+    typer.echo(md)

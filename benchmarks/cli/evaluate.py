@@ -18,7 +18,13 @@ from benchmarks.cli.slam import (
     map_recorded_log,
     parse_settings,
 )
-from benchmarks.eval.config import LOCALISATIONS, LabelStudyConfig, QualityEvalConfig, RealismConfig
+from benchmarks.eval.config import (
+    LOCALISATIONS,
+    AlignEvalConfig,
+    LabelStudyConfig,
+    QualityEvalConfig,
+    RealismConfig,
+)
 
 eval_app = typer.Typer(
     name="eval",
@@ -185,6 +191,64 @@ def realism_report(
         emit_json(summary)
         return
     typer.echo(markdown(summary, str(out / "realism.png")), nl=False)
+
+
+@eval_app.command("align")
+def align_report(
+    out: Annotated[Path, typer.Option("--out", help="Folder for the report, its figure and cases.")] = Path(
+        "gridmerge-results/align_eval"
+    ),
+    seeds_per_world: Annotated[
+        int, typer.Option("--seeds-per-world", min=1, help="Simulated teams (three robots) per world.")
+    ] = AlignEvalConfig.seeds_per_world,
+    duration: Annotated[
+        float, typer.Option("--duration", min=1.0, help="Simulated seconds per team.")
+    ] = AlignEvalConfig.duration_s,
+    estimators: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--estimator",
+            help="An estimator id or plug-in (module:callable, file.py:callable); repeat for "
+            "several. Default: sweep-v1, sweep-v0 and orb-v0.",
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the copies' turns and shifts.")] = 0,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Cases run side by side.")] = 2,
+    docs: Annotated[
+        Path | None,
+        typer.Option(
+            "--docs",
+            help="Also write the report into this Markdown file (between its align-eval markers), "
+            "and the figure into images/ beside it, e.g. docs/merge.md.",
+        ),
+    ] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """How far the alignment confidence can be trusted, on a labelled set of map pairs.
+
+    Simulated pairs (three robots per team, graph-v1, over plain and lived-in
+    worlds), turned and shifted copies and windows of the real maps, pairs that
+    must be refused (different buildings, windows that do not overlap) and
+    cross-SLAM pairs of one real place (judged by consistency). Split by world
+    and by real place into a calibration and a test part: the confidence model
+    is fitted and the threshold chosen on the first, and judged on the second.
+    Writes OUT/align_eval.md, .json and .png.
+    """
+    from benchmarks.eval.align import jobs, markdown, run
+    from merge.align import resolve_estimator
+
+    chosen = tuple(estimators) if estimators else AlignEvalConfig.estimators
+    for name in chosen:
+        resolve_estimator(name)  # a bad id or plug-in fails here, before any work
+    config = AlignEvalConfig(
+        seeds_per_world=seeds_per_world, duration_s=duration, estimators=chosen, seed=seed, workers=workers
+    )
+    with progress_bar("alignment cases", len(jobs(config))) as advance:
+        summary = run(config, out, docs=docs, progress=advance)
+    if json_out:
+        emit_json({k: v for k, v in summary.items() if k != "rows"})
+        return
+    typer.echo(markdown(summary, str(out / "align_eval.png")), nl=False)
 
 
 @eval_app.command("slam")

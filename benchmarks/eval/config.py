@@ -122,3 +122,45 @@ class RealismConfig:
         return (
             f"gridmerge eval realism --seeds-per-world {self.seeds_per_world} --duration {self.duration_s:g}"
         )
+
+
+#: The simulated worlds of the labelled alignment set, split by world into its two parts: each
+#: part has plain and lived-in worlds, and no world lies in both.
+ALIGN_WORLDS = {
+    "calibration": ("cave-v0", "office-v1", "warehouse-v0"),
+    "test": ("cave-v1", "office-v0", "warehouse-v1"),
+}
+#: The noise levels of the simulated teams (three robots each), cycled over the seeds.
+ALIGN_LEVELS = ((0.0, 0.3, 0.6), (0.1, 0.4, 0.8), (0.2, 0.5, 1.0))
+
+
+@dataclass(frozen=True)
+class AlignEvalConfig:
+    """What the labelled alignment set depends on (see :mod:`benchmarks.eval.align`)."""
+
+    seeds_per_world: int = 5
+    duration_s: float = 60.0
+    mapper: str = "graph-v1"
+    estimators: tuple[str, ...] = ("sweep-v1", "sweep-v0", "orb-v0")
+    seed: int = 0
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.seeds_per_world < 1 or not self.duration_s > 0 or self.workers < 1 or not self.estimators:
+            raise ConfigError(
+                "seeds_per_world and workers must be >= 1, duration_s > 0 and estimators not empty, "
+                f"got {self.seeds_per_world=}, {self.duration_s=}, {self.workers=}, {self.estimators=}"
+            )
+
+    def command(self) -> str:
+        default = AlignEvalConfig()
+        parts = ["gridmerge eval align"]
+        if self.seeds_per_world != default.seeds_per_world:
+            parts.append(f"--seeds-per-world {self.seeds_per_world}")
+        if self.duration_s != default.duration_s:
+            parts.append(f"--duration {self.duration_s:g}")
+        if self.estimators != default.estimators:
+            parts += [f"--estimator {e}" for e in self.estimators]
+        if self.seed != default.seed:
+            parts.append(f"--seed {self.seed}")
+        return " ".join(parts)

@@ -22,8 +22,9 @@ import numpy as np
 from benchmarks.bench.executors import run_all
 from benchmarks.data.real_maps import load_real, real_map_paths
 from benchmarks.eval.config import RealismConfig
+from benchmarks.eval.docs import write_into_docs
 from benchmarks.seeds import EVAL_SEED_MIN
-from mapping import ConfigError, OccupancyGrid, atomic_write_bytes, check_writable_dir
+from mapping import OccupancyGrid, atomic_write_bytes, check_writable_dir
 from mapping.appearance import FIGURES, appearance
 from mapping.figures import png_bytes, pyplot
 from quality.fragments import to_model_resolution
@@ -109,7 +110,7 @@ def run(
     atomic_write_bytes(out / "realism.png", picture)
     if docs is not None:
         image = docs.parent / "images" / "realism.png"
-        write_into_docs(docs, markdown(summary, str(image.relative_to(docs.parent))))
+        write_into_docs(docs, markdown(summary, str(image.relative_to(docs.parent))), DOCS_BEGIN, DOCS_END)
         atomic_write_bytes(image, picture)
     return summary
 
@@ -165,16 +166,6 @@ def _fmt(v: float) -> str:
     if not np.isfinite(v):
         return "n/a"
     return f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}"
-
-
-def write_into_docs(path: Path, text: str) -> None:
-    """Replace what lies between :data:`DOCS_BEGIN` and :data:`DOCS_END` in ``path`` with ``text``."""
-    doc = path.read_text(encoding="utf-8")
-    if DOCS_BEGIN not in doc or DOCS_END not in doc:
-        raise ConfigError(f"{path}: no {DOCS_BEGIN} ... {DOCS_END} section to write the table into")
-    head, rest = doc.split(DOCS_BEGIN, 1)
-    _, tail = rest.split(DOCS_END, 1)
-    atomic_write_bytes(path, f"{head}{DOCS_BEGIN}\n{text}{DOCS_END}{tail}".encode())
 
 
 def side_by_side_png(sims: list[dict], real: list[dict], config: RealismConfig) -> bytes:

@@ -20,17 +20,18 @@ from mapping import (
 )
 from merge import align
 from merge.align import (
-    AMBIGUITY_MARGIN,
+    CONFIDENCE_FEATURES,
+    CONFIDENCE_MODEL,
+    CONFIDENCE_SIGNS,
     DEFAULT_MIN_CONFIDENCE,
-    INLIER_FLOOR,
-    INLIER_FULL,
     INLIER_RADIUS_CELLS,
-    MIN_OVERLAP_SHARE,
     MIN_WALL_CELLS,
     Alignment,
     AlignmentRefused,
+    ConfidenceModel,
     canvas_for,
     check_confidence,
+    confidence_features,
     estimate,
     estimate_features,
     overlap_agreement,
@@ -39,75 +40,70 @@ from merge.align import (
 from tests.conftest import moved, room
 
 
-def test_documented_thresholds():
-    """Module constants, as documented: refusal below 0.7; the inlier ramp from the chance agreement
-    of unrelated real maps (about 0.85, floor 0.75) to correct alignments (0.95 and more)."""
-    assert DEFAULT_MIN_CONFIDENCE == 0.7
-    assert (INLIER_FLOOR, INLIER_FULL) == (0.75, 0.95)
-    assert MIN_OVERLAP_SHARE == 0.08 and AMBIGUITY_MARGIN == 0.15
+def test_documented_constants():
+    """The inlier radius and the wall minimum, as documented; the confidence model is fitted
+    (``gridmerge eval align``), with every weight of the sign it must have."""
     assert INLIER_RADIUS_CELLS == 2.0 and MIN_WALL_CELLS == 20
-    assert align.DEFAULT_ESTIMATOR == "sweep-v0" and set(align.ESTIMATORS) == {
-        "sweep-v0",
-        "orb-v0",
-        "sift-v0",
-    }
+    assert 0.0 < DEFAULT_MIN_CONFIDENCE < 1.0
+    assert len(CONFIDENCE_MODEL.weights) == len(CONFIDENCE_FEATURES) == len(CONFIDENCE_SIGNS)
+    for w, sign in zip(CONFIDENCE_MODEL.weights, CONFIDENCE_SIGNS, strict=True):
+        assert w * sign >= 0
+    assert set(align.ESTIMATORS) == {"sweep-v0", "sweep-v1", "orb-v0", "sift-v0"}
 
 
-def test_verify_of_the_right_pose_is_full_and_of_a_wrong_one_low():
+def test_verify_of_the_right_pose_is_confident_and_of_a_wrong_one_not():
     g = room()
     v = verify(g, g, Pose2(0.0, 0.0, 0.0))
-    assert v["confidence"] == 1.0 and v["inlier_ratio"] == 1.0 and v["conflicts"] == 0
+    assert v["confidence"] >= DEFAULT_MIN_CONFIDENCE and v["inlier_ratio"] == 1.0 and v["conflicts"] == 0
     assert v["overlap_share"] == 1.0 and v["ambiguity"] == 0.0
     assert v["inliers"] == v["overlap_occupied"] == v["occupied_total"] > 0
-    assert verify(g, g, Pose2(0.5, 0.3, 0.4))["confidence"] < 0.3
+    assert verify(g, g, Pose2(0.5, 0.3, 0.4))["confidence"] < DEFAULT_MIN_CONFIDENCE
 
 
-@pytest.mark.parametrize(
-    "ambiguity, factor", [(0.0, 1.0), (0.85, 1.0), (0.9, 2 / 3), (0.97, 0.2), (1.0, 0.0)]
-)
-def test_confidence_falls_with_ambiguity_inside_the_margin(ambiguity, factor):
-    g = room()
-    v = verify(g, g, Pose2(0.0, 0.0, 0.0), ambiguity=ambiguity)
-    assert v["confidence"] == pytest.approx(factor, abs=1e-6) and v["ambiguity"] == ambiguity
-
-
-def expected_confidence(v: dict) -> float:
-    ramp = min(1.0, max(0.0, (v["inlier_ratio"] - INLIER_FLOOR) / (INLIER_FULL - INLIER_FLOOR)))
-    return (
-        ramp
-        * min(1.0, v["overlap_share"] / MIN_OVERLAP_SHARE)
-        * min(1.0, (1 - v["ambiguity"]) / AMBIGUITY_MARGIN)
-    )
-
-
-def test_a_small_overlap_share_scales_confidence_down():
-    """Left and right parts of a long corridor sharing 11 columns: all they share agrees, but it holds
-    a small share of their walls, so the confidence is the overlap factor share / MIN_OVERLAP_SHARE."""
-    d = np.zeros((40, 400), int)
-    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
-    d[10:30, 20:380:40] = 100  # cross walls all along
-    g = OccupancyGrid.from_trinary(d, 0.05)
-    left, right = g.logodds.copy(), g.logodds.copy()
-    left[:, 206:] = 0.0
-    right[:, :195] = 0.0
-    a, b = g.with_logodds(left), g.with_logodds(right)
-    v = verify(a, b, Pose2(0.0, 0.0, 0.0))
-    assert v["inlier_ratio"] == 1.0  # everything in the overlap agrees ...
-    assert 0.0 < v["overlap_share"] < 0.6 * MIN_OVERLAP_SHARE  # ... but the overlap holds few walls
-    assert v["confidence"] == pytest.approx(v["overlap_share"] / MIN_OVERLAP_SHARE, abs=1e-6)
-    assert v["confidence"] < DEFAULT_MIN_CONFIDENCE
-    # The whole map against its right part: the overlap is all of B and half of A, above the bar.
-    assert verify(g, b, Pose2(0.0, 0.0, 0.0))["confidence"] == 1.0
-
-
-def test_confidence_is_the_documented_product_of_its_factors():
+def test_confidence_is_the_model_of_the_verification_figures():
     g = room()
     for pose in (Pose2(0.0, 0.0, 0.0), Pose2(0.05, 0.0, 0.0), Pose2(0.1, -0.05, 0.02), Pose2(0.2, 0.1, 0.1)):
         for amb in (0.0, 0.9):
             v = verify(g, g, pose, ambiguity=amb)
-            assert v["confidence"] == pytest.approx(expected_confidence(v), abs=1e-6), (pose, amb)
+            expected = float(CONFIDENCE_MODEL(confidence_features(v)))
+            assert v["confidence"] == pytest.approx(expected, abs=1e-6), (pose, amb)
     ratios = [verify(g, g, Pose2(dx, 0.0, 0.0))["inlier_ratio"] for dx in (0.0, 0.05, 0.2, 0.4)]
     assert ratios[0] == 1.0 and ratios[0] > ratios[1] > ratios[2] > ratios[3]
+
+
+def test_confidence_features_are_the_documented_transforms():
+    f = confidence_features(
+        {"inliers": 90, "overlap_occupied": 100, "occupied_total": 400, "ambiguity": 0.3, "constraint": 20.0}
+    )
+    assert f.tolist() == pytest.approx([math.log(9.0), math.log(0.25), 0.3, math.log(101), math.log(21)])
+    empty = confidence_features({"inliers": 0, "overlap_occupied": 0, "occupied_total": 0})
+    assert np.isfinite(empty).all()  # clipped, not infinite: a model of it is still a number
+    m = ConfidenceModel(0.0, (1.0, 0.0, 0.0, 0.0, 0.0))
+    assert float(m(np.array([0.0] * 5))) == 0.5 and float(m(np.array([1e9, 0, 0, 0, 0]))) == pytest.approx(
+        1.0
+    )
+    with pytest.raises(ValueError, match="5 weights"):
+        ConfidenceModel(0.0, (1.0,))
+
+
+def test_the_confidence_falls_with_ambiguity_and_rises_with_agreement():
+    g = room()
+    confs = [verify(g, g, Pose2(0.0, 0.0, 0.0), ambiguity=a)["confidence"] for a in (0.0, 0.5, 1.0)]
+    assert confs[0] >= confs[1] >= confs[2]
+    shifted = [verify(g, g, Pose2(dx, 0.0, 0.0))["confidence"] for dx in (0.0, 0.1, 0.2)]
+    assert shifted[0] > shifted[1] > shifted[2]
+
+
+def test_walls_that_all_run_one_way_constrain_nothing_across():
+    """The constraint counts walls across the weakest direction: a corridor's two walls pin
+    nothing along it, a room's four pin both directions."""
+    d = np.full((40, 200), 0)
+    d[5, :] = d[35, :] = 100
+    corridor = OccupancyGrid.from_trinary(d, 0.05)
+    assert verify(corridor, corridor, Pose2(0.0, 0.0, 0.0))["constraint"] < 5
+    g = room()
+    v = verify(g, g, Pose2(0.0, 0.0, 0.0))
+    assert v["constraint"] > 0.25 * v["inliers"]
 
 
 def test_verify_without_any_overlap_is_zero():
@@ -152,10 +148,12 @@ def test_distance_to_nothing_is_infinite():
 def test_check_confidence_refuses_below_the_threshold_only():
     details = {"inlier_ratio": 0.9, "overlap_share": 0.5, "ambiguity": 0.1}
     check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, "sweep-v0", details))
+    below = DEFAULT_MIN_CONFIDENCE - 0.01
     with pytest.raises(
-        AlignmentRefused, match=r"alignment of A and B refused: confidence 0\.690 < 0\.7"
+        AlignmentRefused,
+        match=rf"alignment of A and B refused: confidence {below:.3f} < {DEFAULT_MIN_CONFIDENCE:g}",
     ) as exc:
-        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.69, "sweep-v0", details), what="A and B")
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, "sweep-v0", details), what="A and B")
     assert exc.value.exit_code == 3 and "inlier ratio 0.90" in str(exc.value)
     with pytest.raises(AlignmentRefused) as exc:
         check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.95, "orb-v0"), 0.96)
@@ -183,7 +181,7 @@ def test_maps_with_too_little_wall_are_refused():
 
 def test_unknown_estimator_and_detector_are_errors():
     g = room()
-    with pytest.raises(ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, orb-v0, sift-v0"):
+    with pytest.raises(ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, orb-v0, sift-v0"):
         estimate(g, g, "fft")
     with pytest.raises(MapValueError, match="detector must be 'orb' or 'sift'"):
         estimate_features(g, g, detector="surf")
@@ -302,21 +300,50 @@ def test_canvas_is_the_common_grid_or_the_union_at_the_finest_resolution():
     assert canvas_for([t, t], [ident, Pose2(0.0, 0.0, 0.1)]).origin.yaw == 0.0
 
 
-def test_sweep_lands_on_the_true_rotation_step_and_cell():
+@pytest.mark.parametrize("version", ["sweep-v0", "sweep-v1"])
+def test_sweep_lands_on_the_true_rotation_step_and_cell(version):
+    cfg = align.SWEEPS[version]
     g = room((70, 90))
     p = Pose2(0.35, -0.25, math.radians(30.0))
     b = moved(g, p)
-    candidates = align._sweep(g, b, g.resolution_m)
+    candidates = align._sweep(g, b, g.resolution_m, cfg)
     true = p.inverse()
     assert len(candidates) == align.SWEEP_CANDIDATES
     score, best = candidates[0]
     assert score == max(s for s, _ in candidates)
-    # The sweep's lattice holds the true turn exactly (30 steps of 1 degree) and its translation to a cell.
+    # The sweep's lattice holds the true turn exactly (30 degrees, a multiple of both steps) and
+    # its translation to a cell.
     assert abs(wrap_angle(best.yaw - true.yaw)) < 1e-9
     assert math.hypot(best.x - true.x, best.y - true.y) <= 1.5 * g.resolution_m
-    # Rotation peaks are at least 5 steps apart.
+    # Rotation peaks are at least 5 degrees apart.
     steps = [round(math.degrees(q.yaw)) % 360 for _, q in candidates]
     assert all(min(abs(i - j), 360 - abs(i - j)) >= 5 for i in steps for j in steps if i != j)
+
+
+def test_rotation_preselection_keeps_the_true_turn_and_its_right_angles():
+    """A room of right angles turned by 30 degrees: the wall orientations meet at 30 (and 120, 210,
+    300); only rotations near those are swept. A map of walls in every direction gets all."""
+    g = room((70, 90))
+    b = moved(g, Pose2(0.35, -0.25, math.radians(30.0)))
+    step = math.radians(2.0)
+    chosen = align._rotation_candidates(g, b, step)
+    assert chosen is not None and len(chosen) < 0.25 * (2 * math.pi / step)
+    turn = Pose2(0.35, -0.25, math.radians(30.0)).inverse().yaw
+    assert min(abs(wrap_angle(c - turn)) for c in chosen) < 1e-9
+    yy, xx = np.mgrid[:120, :120]
+    rings = np.where(np.isin(np.hypot(yy - 60, xx - 60).astype(int), [20, 40]), 100, 0)
+    disc = OccupancyGrid.from_trinary(np.where(np.hypot(yy - 60, xx - 60) > 50, -1, rings), 0.05)
+    assert align._rotation_candidates(disc, disc, step) is None  # no clear orientation: sweep all
+
+
+@pytest.mark.parametrize("version", ["sweep-v0", "sweep-v1"])
+def test_both_sweeps_find_a_turned_copy(version):
+    g = crop_unknown(room((70, 90)))
+    p = Pose2(0.4, -0.3, 0.5)
+    al = estimate(g, moved(g, p), version)
+    assert al.estimator == version
+    assert abs(wrap_angle(al.pose.yaw - p.inverse().yaw)) < 1e-2
+    assert al.confidence >= DEFAULT_MIN_CONFIDENCE
 
 
 @pytest.mark.parametrize(

@@ -83,7 +83,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         (["align", str(a)], "at least two maps"),
         (["align", str(a), str(b), "--overlay", str(blocker / "o.png")], str(blocker)),
         (["align", str(a), str(bad)], "nope.pgm: image file not found"),
-        (["align", str(a), str(b), "--estimator", "sweep-v9"], "did you mean 'sweep-v0'"),
+        (["align", str(a), str(b), "--estimator", "sweep-v9"], "did you mean 'sweep-v1'"),
     ]:
         code, out, err = run_cli(args, capsys)
         assert code == 2 and out == "" and err.count("\n") == 1 and message in err, (args, code, err)

@@ -110,11 +110,16 @@ def test_estimate_on_a_simulated_pair_matches_the_true_transform(sim_pair, tmp_p
 
 
 def test_non_overlapping_maps_are_refused_with_exit_3(tmp_path):
+    """Two halves of one irregular place that share nothing. (A perfect lattice of walls, this test's
+    first map, can be accepted: every lattice shift explains the walls as well; see docs/merge.md.)"""
     rng = np.random.default_rng(0)
     lo = np.full((120, 120), -5.0, np.float32)
-    lo[::30, :] = 5.0
-    lo[:, ::25] = 5.0
-    lo[rng.random(lo.shape) < 0.02] = 5.0
+    for _ in range(14):  # walls of random length and place, so that no shift repeats the layout
+        r, c, n = rng.integers(0, 120), rng.integers(0, 120), rng.integers(10, 50)
+        if rng.random() < 0.5:
+            lo[r, c : c + n] = 5.0
+        else:
+            lo[r : r + n, c] = 5.0
     a = OccupancyGrid(lo[:, :60], 0.05)
     write_map(a, tmp_path / "a.yaml")
     write_map(OccupancyGrid(np.rot90(lo[:, 60:]).copy(), 0.05), tmp_path / "b.yaml")

@@ -27,17 +27,18 @@ def test_expansion_is_deterministic_and_uses_evaluation_seeds():
     a = expand(get_preset("quick"), master_seed=3)
     assert a == expand(get_preset("quick"), master_seed=3)
     assert a != expand(get_preset("quick"), master_seed=4)
-    assert len({s.key for s in a}) == len(a) == 3 * 3 * get_preset("quick").trials_per_world
+    # Three teams of known poses, and unknown poses placed by two estimators, in three worlds.
+    assert len({s.key for s in a}) == len(a) == (3 + 2) * 3 * get_preset("quick").trials_per_world
     assert all(s.world_seed >= EVAL_SEED_MIN and s.seed >= EVAL_SEED_MIN for s in a)
     assert {s.world for s in a} == {"office-v1", "warehouse-v1", "cave-v1"}
     # quick runs the SLAM scenarios in the lived-in worlds; the -v0 ones keep dead reckoning.
-    assert {s.scenario for s in a} == {"hetero-pair-v2", "homo-pair-v2", "team4-v2"}
+    assert {s.scenario for s in a} == {"hetero-pair-v2", "homo-pair-v2", "team4-v2", "unknown-poses-v0"}
     assert {s.world for s in expand(get_preset("quick"), scenarios=("team4-v1",))} == {
         "office-v0",
         "warehouse-v0",
         "cave-v0",
     }
-    assert {s.mapper for s in a} == {"graph-v0"}
+    assert {s.mapper for s in a if s.scenario != "unknown-poses-v0"} == {"graph-v0"}
     assert {s.mapper for s in expand(get_preset("smoke"), master_seed=3)} == {"odometry-v0"}
 
 
@@ -93,7 +94,7 @@ def test_ray_executor_agrees_with_local():
 def _rows(index: int, psi: dict[str, float], alignment: dict | None = None) -> list[dict]:
     return [
         {
-            "trial": f"s/w/{index}",
+            "trial": f"s/w/{index}" + ("" if alignment is None else f"/{alignment['estimator']}"),
             "index": index,
             "scenario": "s",
             "world": "w",
@@ -107,6 +108,7 @@ def _rows(index: int, psi: dict[str, float], alignment: dict | None = None) -> l
             "psi_m": v * 0.05,
             "omega": 0.9,
             "coverage": 0.5,
+            "psi_true_poses_masked_cells": v,
             **(alignment or TRUE_ALIGNMENT),
             "input_psi_masked_cells": "1.0;3.0",
             "input_quality": "0.8;0.3",
@@ -149,33 +151,52 @@ def test_summary_statistics(tmp_path):
     assert "| weighted | 1.350 |" in md and md == to_markdown(summarise(read_rows(tmp_path / "trials.csv")))
 
 
-def test_alignment_summary_counts_merges_refusals_and_wrong_merges(tmp_path):
+def test_alignment_summary_counts_per_map_and_per_trial(tmp_path):
+    """Three maps per trial (map 0 anchors): right, wrong and refused counted per map and per trial."""
     store = ResultStore(tmp_path, {})
     good = {
         "estimator": "sweep-v0",
         "merged": "1",
-        "align_confidence": "0.9",
-        "align_error_m": "0.02",
-        "align_error_deg": "0.3",
+        "placed": "1;1;1",
+        "align_confidence": "0.9;0.8",
+        "align_error_m": "0.02;0.05",
+        "align_error_deg": "0.3;0.1",
     }
-    wrong = {**good, "align_error_m": "0.40"}
-    refused = {**good, "merged": "0", "align_confidence": "0.1", "align_error_deg": "30.0"}
-    for i, a in enumerate([good, good, wrong, refused]):
+    wrong = {**good, "align_error_m": "0.02;0.40"}  # one map 0.4 m off: the trial is a wrong accept
+    refused = {**good, "placed": "1;1;0", "align_error_m": "0.02;nan", "align_error_deg": "0.3;nan"}
+    alone = {
+        **good,
+        "merged": "0",
+        "placed": "1;0;0",
+        "align_error_m": "nan;nan",
+        "align_error_deg": "nan;nan",
+    }
+    for i, a in enumerate([good, wrong, refused, alone]):
         store.add_trial(_rows(i, ALL, a))
+    orb = {**good, "estimator": "orb-v0", "align_error_deg": "3.0;0.1"}
+    store.add_trial(_rows(0, ALL, orb))  # the twin of trial 0, placed by another estimator
     rows = read_rows(tmp_path / "trials.csv")
-    a = alignment_summary(rows)["s"]
-    assert a == {
+    a = alignment_summary(rows)
+    assert a["s / sweep-v0"] == {
         "estimator": "sweep-v0",
         "trials": 4,
-        "merged": 0.75,
-        "refused": 0.25,
-        "wrong_accepted": 0.25,
-        "maps_correct": 0.5,
+        "maps": 8,
+        "maps_right": 4 / 8,
+        "maps_wrong": 1 / 8,
+        "maps_refused": 3 / 8,
+        "trials_right": 1 / 4,
+        "trials_wrong": 1 / 4,
+        "trials_refused": 2 / 4,
     }
-    md = to_markdown(summarise(rows), alignment=alignment_summary(rows))
-    assert "merged 75 %, refused 25 %, merged wrongly 25 %" in md and "| 50 % |" in md
+    assert a["s / orb-v0"]["trials_wrong"] == 1.0 and a["s / orb-v0"]["maps_right"] == 0.5
+    summary = summarise(rows)
+    assert set(summary) == {"s / sweep-v0", "s / orb-v0"}
+    md = to_markdown(summary, alignment=a)
+    assert "| s / sweep-v0 | 4 | 8 | 50 % | 12 % | 38 % | 25 % | 25 % | 50 % |" in md
+    assert "| s / orb-v0 | 1 | 2 | 50 % | 50 % | 0 % | 0 % | 100 % | 0 % |" in md
+    assert "ψ, true poses |" in md
     # With true transforms there is nothing to count.
-    assert alignment_summary(read_rows(tmp_path / "trials.csv")[:0]) == {}
+    assert alignment_summary(rows[:0]) == {}
 
 
 def test_bootstrap_and_paired_test_edge_cases():

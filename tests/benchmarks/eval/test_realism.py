@@ -70,7 +70,7 @@ def test_docs_without_the_markers_is_an_error(tmp_path):
     docs = tmp_path / "sim.md"
     docs.write_text("# no markers\n")
     with pytest.raises(ConfigError, match="realism:begin"):
-        realism.write_into_docs(docs, "table")
+        realism.write_into_docs(docs, "table", realism.DOCS_BEGIN, realism.DOCS_END)
     assert docs.read_text() == "# no markers\n"
 
 

@@ -1,0 +1,152 @@
+"""The labelled alignment set: its cases' geometry, the confidence fit, the threshold and the tally."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks.bench import placement
+from benchmarks.eval import align as ev
+from benchmarks.eval.config import ALIGN_WORLDS, AlignEvalConfig
+from mapping import ConfigError, Pose2
+from merge.align import CONFIDENCE_FEATURES, CONFIDENCE_SIGNS, ConfidenceModel, verify
+from tests.conftest import REAL_MAPS, room
+
+
+def test_the_parts_share_no_world_and_each_has_plain_and_lived_in_ones():
+    cal, test = (set(ALIGN_WORLDS[p]) for p in ev.PARTS)
+    assert not cal & test
+    for part in (cal, test):
+        assert {w.rsplit("-", 1)[1] for w in part} == {"v0", "v1"}
+    jobs = ev.jobs(AlignEvalConfig(seeds_per_world=2))
+    assert [j["index"] for j in jobs] == list(range(len(jobs)))
+    for j in jobs:
+        if j["kind"] == "sim":
+            assert j["world"] in ALIGN_WORLDS[j["part"]]
+    places = {j["group"]: j["part"] for j in jobs if j["kind"] in ("rigid", "window", "cross-slam")}
+    for j in jobs:  # a real place lies in one part only, and refusal pairs stay inside it
+        if j["kind"] == "cross-place":
+            assert {places[p] for p in j["group"].split("+")} == {j["part"]}
+
+
+def test_map_placement_recovers_a_rigid_drift():
+    rng = np.random.default_rng(1)
+    est = rng.uniform(-5, 5, (40, 2))
+    truth = Pose2(2.0, -1.0, 0.4)
+    m = truth.matrix()
+    true = est @ m[:2, :2].T + m[:2, 2] + rng.normal(0, 1e-3, est.shape)
+    got = placement.map_placement(true, est)
+    assert got.x == pytest.approx(2.0, abs=2e-3) and got.yaw == pytest.approx(0.4, abs=1e-3)
+
+
+def test_a_rigid_copy_is_where_its_truth_says():
+    g = room()
+    pose = Pose2(1.3, -0.7, 0.9)
+    copy = ev.rigid_copy(g, pose)
+    assert copy.shape != g.shape  # redrawn on a grid of its own frame
+    assert ev.shared(g, copy, pose) > 0.9
+    assert verify(g, copy, pose)["inlier_ratio"] > 0.95
+    assert verify(g, copy, Pose2(1.3, -0.7, 0.7))["inlier_ratio"] < 0.8
+    m, rad = placement.alignment_errors(copy, Pose2(1.3, -0.6, 0.9), pose)
+    assert m == pytest.approx(0.1, abs=1e-9) and rad == pytest.approx(0.0, abs=1e-12)
+
+
+def test_windows_overlap_or_lie_apart_as_asked():
+    g = room()
+    a, b = ev.window(g, 0.0, 0.6), ev.window(g, 0.4, 1.0)
+    assert 0.2 < ev.shared(a, b, Pose2(0.0, 0.0, 0.0)) < 0.5
+    a, b = ev.window(g, 0.0, 0.4), ev.window(g, 0.6, 1.0)
+    assert ev.shared(a, b, Pose2(0.0, 0.0, 0.0)) == 0.0
+
+
+def _row(features, correct, *, part="calibration", est="e", shared=0.5, refuse=False, conf=None):
+    model = ConfidenceModel(0.0, (1.0, 0.0, 0.0, 0.0, 0.0))
+    return {
+        "part": part,
+        "estimator": est,
+        "kind": "sim",
+        "case": "c",
+        "features": list(features),
+        "correct": correct,
+        "must_refuse": refuse,
+        "shared": shared,
+        "confidence": float(model(np.array(features))) if conf is None else conf,
+        "time_s": 1.0,
+    }
+
+
+def test_the_fit_recovers_a_logistic_law_and_keeps_the_signs():
+    rng = np.random.default_rng(0)
+    rows = []
+    for _ in range(600):
+        x = rng.normal(0, 1, len(CONFIDENCE_FEATURES))
+        p = 1 / (1 + math.exp(-(0.5 + 2.0 * x[0] - 1.5 * x[2])))
+        rows.append(_row(x, bool(rng.random() < p)))
+    m = ev.fit_confidence(rows, l2=0.01)
+    assert m.intercept == pytest.approx(0.5, abs=0.4)
+    assert m.weights[0] == pytest.approx(2.0, abs=0.5) and m.weights[2] == pytest.approx(-1.5, abs=0.5)
+    for w, sign in zip(m.weights, CONFIDENCE_SIGNS, strict=True):
+        assert w * sign >= 0
+    # A law against a sign is held at zero, not learnt.
+    flipped = [r | {"correct": not r["correct"]} for r in rows]
+    assert ev.fit_confidence(flipped).weights[0] == 0.0
+
+
+def test_the_threshold_clears_every_wrong_case_and_the_tally_counts():
+    rows = [
+        _row([0] * 5, True, conf=0.95, shared=0.6),
+        _row([0] * 5, True, conf=0.5, shared=0.6),
+        _row([0] * 5, True, conf=0.8, shared=0.1),
+        _row([0] * 5, False, conf=0.62),
+        _row([0] * 5, False, conf=0.3, refuse=True),
+        _row([0] * 5, None, conf=0.99),  # cross-SLAM: no truth, left out of the counts
+    ]
+    assert ev.choose_threshold(rows) == 0.63
+    t = ev.tally(rows, 0.63)
+    assert t["cases"] == 5 and t["must_refuse"] == 1 and t["correct_estimates"] == 3
+    assert t["accepted"] == 2 and t["wrong_accepted"] == 0 and t["precision"] == 1.0
+    assert t["recall"] == 2 / 4 and (t["correct_shared"], t["correct_shared_accepted"]) == (2, 1)
+    assert ev.tally(rows, 0.6)["wrong_accepted"] == 1
+
+
+def test_cross_slam_pairs_are_judged_both_ways_and_around_trios():
+    def cs(case, pose, conf=0.9):
+        return {
+            "kind": "cross-slam",
+            "case": case,
+            "estimator": "e",
+            "part": "test",
+            "pose": pose,
+            "confidence": conf,
+        }
+
+    ab = Pose2(1.0, 0.5, 0.3)
+    back = ab.inverse()
+    rows = [cs("a+b", list(ab)), cs("b+a", [back.x + 0.1, back.y, back.yaw])]
+    (r,) = ev.consistency(rows, 0.7)
+    assert r["case"] == "a+b" and r["accepted"] == [True, True]
+    assert r["disagreement_m"] == pytest.approx(0.1, abs=1e-9) and r["disagreement_deg"] < 1e-9
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ConfigError, match="seeds_per_world"):
+        AlignEvalConfig(seeds_per_world=0)
+    assert AlignEvalConfig().command() == "gridmerge eval align"
+    assert AlignEvalConfig(estimators=("orb-v0",)).command() == "gridmerge eval align --estimator orb-v0"
+
+
+@pytest.mark.skipif(not REAL_MAPS.is_dir(), reason="needs ../shared/real_maps")
+def test_real_cases_are_labelled_and_estimated():
+    """A real map's turned copy, its windows, and a pair of different buildings, with orb-v0."""
+    config = AlignEvalConfig(estimators=("orb-v0",))
+    jobs = [j for j in ev.jobs(config) if j["group"] == "lfz_robot_navigation" and "karto" in j["names"][0]]
+    rows = {r["kind"]: r for j in jobs if j["kind"] != "cross-slam" for r in ev.run_job(j)}
+    assert set(rows) == {"rigid", "window", "window-apart"}
+    assert rows["rigid"]["shared"] == 1.0 and rows["rigid"]["correct"] is True
+    assert rows["window-apart"]["must_refuse"] and rows["window-apart"]["correct"] is False
+    assert 0.02 < rows["window"]["shared"] < 1.0
+    assert len(rows["rigid"]["features"]) == len(CONFIDENCE_FEATURES)
+    untimed = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
+    assert untimed(ev.run_job(jobs[0])) == untimed(ev.run_job(jobs[0]))  # the same turns and shifts
