@@ -1,28 +1,31 @@
 """Alignment of two maps from their contents alone, with a confidence that every estimate carries.
 
 The answer is always the pose of map B's frame in map A's frame (the frames
-of the YAML origins). Two estimators are registered:
+of the YAML origins). The estimators:
 
 * ``orb-v0`` / ``sift-v0``: the baseline of ROS ``multirobot_map_merge``:
   OpenCV features on the map images, ratio-tested matches and RANSAC with
   ``estimateAffinePartial2D``; the scale is dropped (maps share a metric).
-* ``sweep-v0`` (the default): an exhaustive, coarse-to-fine search. At a
-  coarse resolution every rotation (1 degree apart) is tried and, for each,
-  every translation at once by FFT cross-correlation of the class masks
-  (occupied on occupied agrees, occupied on free conflicts). The best
-  rotation peaks, plus the feature baseline's answer, are refined down a
-  resolution pyramid by minimising a symmetric robust chamfer cost between
-  the two maps' occupied cells. Unlike features, walls drawn at slightly
-  different thickness or with different noise by different SLAM systems still
+* ``sweep-v0``: an exhaustive, coarse-to-fine search. At a coarse
+  resolution every rotation (1 degree apart) is tried and, for each, every
+  translation at once by FFT cross-correlation of the class masks (occupied
+  on occupied agrees, occupied on free conflicts). The best rotation peaks,
+  plus the feature baseline's answer, are refined down a resolution pyramid
+  by minimising a symmetric robust chamfer cost between the two maps'
+  occupied cells. Unlike features, walls drawn at slightly different
+  thickness or with different noise by different SLAM systems still
   correlate, which is where feature matching fails.
+* ``sweep-v1`` (the default): the same search made several times faster
+  (:data:`SWEEPS` says how), chiefly by sweeping only the rotations that the
+  walls' orientations allow.
 
-Whatever found the pose, :func:`verify` scores it the same way: the share of
-occupied cells in the overlap that lie within ``radius_cells`` of an occupied
-cell of the other map, discounted when the overlap holds too small a share of
-the maps' walls and when another, different pose explains the maps almost as
-well. That is the ``confidence``; below a threshold :func:`check_confidence`
-raises :class:`AlignmentRefused` (exit code 3), because a silently wrong merge
-is the worst outcome.
+Whatever found the pose, :func:`verify` judges it the same way: how many of
+the walls in the overlap agree, how much of the maps the overlap holds, how
+well the walls pin the pose down, and how well another, different pose
+explains the maps. The ``confidence`` is a logistic model of those, fitted on
+a labelled set of map pairs (:class:`ConfidenceModel`); below a threshold
+:func:`check_confidence` raises :class:`AlignmentRefused` (exit code 3),
+because a silently wrong merge is the worst outcome.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ from merge.plugins import ESTIMATOR_GROUP, load_plugin
 
 #: Refuse alignments whose confidence is below this: the smallest threshold that accepts no wrong
 #: alignment on the calibration part of the labelled set (``gridmerge eval align``, docs/merge.md).
-DEFAULT_MIN_CONFIDENCE = 0.68
+DEFAULT_MIN_CONFIDENCE = 0.72
 #: Maps with fewer occupied cells than this are refused: too little wall to align on.
 MIN_WALL_CELLS = 20
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
@@ -92,7 +95,7 @@ class ConfidenceModel:
 
 
 #: The shipped confidence model (see :class:`ConfidenceModel`).
-CONFIDENCE_MODEL = ConfidenceModel(-5.083, (1.767, 0.0, -0.352, 0.099, 0.091))
+CONFIDENCE_MODEL = ConfidenceModel(-4.77, (1.949, 0.0, -0.472, 0.0, 0.115))
 #: The coarsest level of the sweep has at most this many cells on its longer side.
 COARSE_MAX_SIDE = 160
 #: Rotation peaks of the sweep that are refined (besides the feature baseline's estimate).
@@ -114,8 +117,9 @@ class SweepConfig:
     transforms of B (the same sum, rounded differently); ``preselect``: only the
     rotations near the peaks of the wall orientations' correlation are swept,
     when it has clear peaks (:func:`_rotation_candidates`); ``max_points``: walls
-    used per map and level in the refinement, and ``xtol`` its tolerance (cells,
-    and the turn that moves B's walls by that much); ``kept``: candidates refined
+    used per map and level in the refinement, and ``xtol`` and ``ftol`` its
+    tolerances (cells, and the turn that moves B's walls by that much; the
+    cost's relative change); ``kept``: candidates refined
     beyond the coarsest level (None: all), the others dropped by their agreement there.
     """
 
@@ -127,6 +131,7 @@ class SweepConfig:
     preselect: bool
     max_points: int
     xtol: float
+    ftol: float
     kept: int | None
 
 
@@ -140,6 +145,7 @@ SWEEPS = {
         preselect=False,
         max_points=MAX_POINTS,
         xtol=1e-3,
+        ftol=1e-7,
         kept=None,
     ),
     # Several times faster on a 1000 x 1000 pair (benchmarks/perf/align.py); the refinement closes
@@ -153,6 +159,7 @@ SWEEPS = {
         preselect=True,
         max_points=3000,
         xtol=1e-2,
+        ftol=1e-5,
         kept=3,
     ),
 }
@@ -529,7 +536,12 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float, cfg: SweepConfig) -
 
 
 def _refine(
-    a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, max_points: int = MAX_POINTS, xtol: float = 1e-3
+    a: OccupancyGrid,
+    b: OccupancyGrid,
+    pose: Pose2,
+    max_points: int = MAX_POINTS,
+    xtol: float = 1e-3,
+    ftol: float = 1e-7,
 ) -> Pose2:
     """Minimise a symmetric robust chamfer cost over (x, y, yaw), at ``a``'s resolution.
 
@@ -572,7 +584,7 @@ def _refine(
     import scipy.optimize  # 0.5-0.9 s to import: only when an estimate is refined
 
     res_opt = scipy.optimize.minimize(
-        cost, np.zeros(3), method="Powell", options={"xtol": xtol, "ftol": 1e-7}
+        cost, np.zeros(3), method="Powell", options={"xtol": xtol, "ftol": ftol}
     )
     return pose_of(res_opt.x)
 
@@ -597,14 +609,15 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     feat_pose, feats = _feature_pose(a, b, "orb")
     if feat_pose is not None:
         candidates.append(feat_pose)
+    swept = len(candidates)
     pyramid = [(resample(a, r), resample(b, r)) for r in levels[:-1]]
     for level, (ga, gb) in enumerate(pyramid):
-        candidates = [_refine(ga, gb, pose, cfg.max_points, cfg.xtol) for pose in candidates]
+        candidates = [_refine(ga, gb, pose, cfg.max_points, cfg.xtol, cfg.ftol) for pose in candidates]
         if level == 0 and cfg.kept is not None:  # the best explained at the coarsest level go on
             candidates = sorted(candidates, key=lambda p: -_score(overlap_agreement(ga, gb, p)))[: cfg.kept]
     refined = [
         (_score(overlap_agreement(a, b, p)), p)
-        for p in (_refine(a, b, q, cfg.max_points, cfg.xtol) for q in candidates)
+        for p in (_refine(a, b, q, cfg.max_points, cfg.xtol, cfg.ftol) for q in candidates)
     ]
     refined.sort(key=lambda sp: -sp[0])
     best_score, best = refined[0]
@@ -628,7 +641,7 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     details = {
         **ver,
         "levels_m": levels,
-        "candidates": len(candidates),
+        "candidates": swept,
         "orb": feats,
         "alternatives": alternatives,
     }
@@ -641,7 +654,7 @@ ESTIMATORS: dict[str, Callable[[OccupancyGrid, OccupancyGrid], Alignment]] = {
     "orb-v0": lambda a, b: estimate_features(a, b, detector="orb"),
     "sift-v0": lambda a, b: estimate_features(a, b, detector="sift"),
 }
-DEFAULT_ESTIMATOR = "sweep-v0"
+DEFAULT_ESTIMATOR = "sweep-v1"
 
 
 def resolve_estimator(name: str) -> Callable[[OccupancyGrid, OccupancyGrid], Alignment]:

@@ -66,14 +66,14 @@ SCENARIOS: dict[str, Scenario] = {
     for team, (text, noise_sets) in _TEAMS.items()
 }
 #: Unknown poses: three robots of the lived-in worlds, mapping with graph-v1, whose maps are placed by
-#: an estimator (sweep-v0, and orb-v0, the multirobot_map_merge baseline, side by side).
+#: each estimator in turn: sweep-v1 (the default), sweep-v0, and orb-v0 (multirobot_map_merge's).
 SCENARIOS["unknown-poses-v0"] = Scenario(
     "unknown-poses-v0",
     "three robots, poses unknown: placed from their maps (graph-v1, lived-in worlds)",
     ((0.1, 0.3, 0.5), (0.2, 0.4, 0.2), (0.0, 0.5, 0.3)),
     LIVED_IN_WORLDS,
     "graph-v1",
-    ("sweep-v0", "orb-v0"),
+    ("sweep-v1", "sweep-v0", "orb-v0"),
 )
 #: Scenarios are appended to a preset, never inserted: a trial's seeds depend on its place in it.
 _QUICK = (*(s for s in SCENARIOS if s.endswith("-v2")), "unknown-poses-v0")

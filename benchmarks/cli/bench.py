@@ -47,7 +47,7 @@ def bench(
         bool,
         typer.Option(
             "--estimate",
-            help="Place every scenario's maps with estimators (--estimator, default sweep-v0) instead "
+            help="Place every scenario's maps with estimators (--estimator, default sweep-v1) instead "
             "of the true transforms. Scenarios of unknown poses (unknown-poses-v0) always do.",
         ),
     ] = False,

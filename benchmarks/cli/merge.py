@@ -276,7 +276,7 @@ def align(
     and the rest are optimised together (merge.consistency), as `gridmerge merge
     --estimate` does. Prints each map's transform (x, y in metres, yaw), how it
     was placed and with what confidence, the alternatives of its direct estimate
-    against the first map (sweep-v0: the clearly different poses ranked after
+    against the first map (the sweeps': the clearly different poses ranked after
     it), and every pair. A map that no confident, consistent pair joins is left
     out: it is shown at its direct estimate, and the exit code is 3. The
     overlay is written either way, so that a refusal can be seen.

@@ -387,7 +387,7 @@ def cycles(rows: list[dict]) -> list[dict]:
     by = {(r["estimator"], r["case"]): r for r in rows if r["kind"] == "cross-slam" and r["pose"]}
     for place, names in real_places().items():
         for a, b, c in itertools.combinations(names, 3):
-            for est in {e for e, _ in by}:
+            for est in sorted({e for e, _ in by}):
                 legs = [by.get((est, f"{p}+{q}")) for p, q in ((a, b), (b, c), (a, c))]
                 if None in legs:
                     continue
@@ -477,7 +477,7 @@ def curve_png(rows: list[dict], estimators, threshold: float) -> bytes:
             axes[0].plot(grid, wrong, style, color=colours.get(est), label=label)
             axes[1].plot(grid, kept, style, color=colours.get(est), label=label)
     axes[0].set_ylabel("wrong alignments accepted (count)")
-    axes[1].set_ylabel(f"correct estimates accepted (share; pairs sharing ≥ {TARGET_SHARED:.0%})")
+    axes[1].set_ylabel(f"kept: correct estimates accepted (share ≥ {TARGET_SHARED:.0%})")
     for ax in axes:
         ax.axvline(threshold, color="k", lw=0.8, ls=":")
         ax.set_xlabel("confidence threshold")

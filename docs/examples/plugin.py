@@ -29,7 +29,7 @@ from merge.rules import Fusion, MergeRule
 def orb_or_sweep(a: OccupancyGrid, b: OccupancyGrid) -> Alignment:
     """The ORB baseline when it is sure (it is fast), the rotation sweep when it is not."""
     fast = estimate(a, b, "orb-v0")
-    chosen = fast if fast.confidence >= 0.9 else estimate(a, b, "sweep-v0")
+    chosen = fast if fast.confidence >= 0.9 else estimate(a, b, "sweep-v1")
     return dataclasses.replace(chosen, estimator=f"orb-or-sweep ({chosen.estimator})")
 
 

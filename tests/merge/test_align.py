@@ -41,7 +41,7 @@ def centre_error_cells(g: OccupancyGrid, est: Pose2, true: Pose2) -> float:
 
 
 @pytest.mark.parametrize("name", RIGID)
-@pytest.mark.parametrize("estimator", ["sweep-v0", "orb-v0"])
+@pytest.mark.parametrize("estimator", ["sweep-v1", "sweep-v0", "orb-v0"])
 def test_rigid_copy_of_a_real_map(name, estimator):
     a = crop_unknown(real(name))
     rng = np.random.default_rng(sum(map(ord, name)))
@@ -50,13 +50,13 @@ def test_rigid_copy_of_a_real_map(name, estimator):
     al = estimate(a, b, estimator)
     true = p.inverse()  # b's frame in a's frame
     accurate = abs(wrap_angle(al.pose.yaw - true.yaw)) < 1e-2 and centre_error_cells(b, al.pose, true) < 2.0
-    if estimator == "sweep-v0":
+    if estimator.startswith("sweep"):
         assert accurate and al.confidence > 0.9
     else:  # the baseline may miss, but then it must not be trusted
         assert accurate or al.confidence < DEFAULT_MIN_CONFIDENCE
 
 
-@pytest.mark.parametrize("estimator", ["sweep-v0", "orb-v0"])
+@pytest.mark.parametrize("estimator", ["sweep-v1", "sweep-v0", "orb-v0"])
 def test_a_point_symmetric_world_is_found_but_flagged(estimator):
     """turtlebot3_world looks the same turned by 180 degrees: the pose is right or untrusted."""
     a = crop_unknown(real("turtlebot3_world/turtlebot3_world"))

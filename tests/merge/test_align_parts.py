@@ -181,7 +181,9 @@ def test_maps_with_too_little_wall_are_refused():
 
 def test_unknown_estimator_and_detector_are_errors():
     g = room()
-    with pytest.raises(ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, orb-v0, sift-v0"):
+    with pytest.raises(
+        ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, orb-v0, sift-v0"
+    ):
         estimate(g, g, "fft")
     with pytest.raises(MapValueError, match="detector must be 'orb' or 'sift'"):
         estimate_features(g, g, detector="surf")
@@ -250,7 +252,7 @@ def test_sweep_recovers_a_turned_and_shifted_copy():
     p = Pose2(0.4, -0.3, 0.5)
     al = estimate(g, moved(g, p))
     true = p.inverse()
-    assert al.estimator == "sweep-v0" and al.confidence > 0.9
+    assert al.estimator == align.DEFAULT_ESTIMATOR and al.confidence > 0.9
     assert abs(wrap_angle(al.pose.yaw - true.yaw)) < 0.02
     assert math.hypot(al.pose.x - true.x, al.pose.y - true.y) < 0.06
     assert al.details["candidates"] >= align.SWEEP_CANDIDATES and al.details["levels_m"][-1] == g.resolution_m
@@ -370,8 +372,12 @@ def test_sweep_estimate_runs_a_pyramid_on_a_large_pair():
     b = moved(g, p)
     al = estimate(g, b)
     side = max(*crop_unknown(g, 2).shape, *crop_unknown(b, 2).shape)
-    # The coarse level brings the larger side to COARSE_MAX_SIDE cells, halved while above 1.5 cells.
-    assert al.details["levels_m"] == [pytest.approx(0.05 * side / align.COARSE_MAX_SIDE), 0.05]
+    # The coarse level brings the larger side to the version's coarse side, halved while above 1.5 cells.
+    coarse = 0.05 * side / align.SWEEPS[align.DEFAULT_ESTIMATOR].coarse_side
+    levels = [coarse]
+    while levels[-1] / 2 > 0.05 * 1.5:
+        levels.append(levels[-1] / 2)
+    assert len(levels) >= 2 and al.details["levels_m"] == [*map(pytest.approx, levels), 0.05]
     true = p.inverse()
     assert abs(wrap_angle(al.pose.yaw - true.yaw)) < math.radians(0.2)
     assert math.hypot(al.pose.x - true.x, al.pose.y - true.y) < 0.05

@@ -27,7 +27,7 @@ def test_align_prints_the_transform_its_confidence_and_alternatives(tmp_path, ca
     code, out, err = run_cli(["align", str(a), str(b), "--json", "--overlay", str(overlay)], capsys)
     assert code == 0, err
     doc = json.loads(out)
-    assert doc["reference"] == str(a) and doc["estimator"] == "sweep-v0"
+    assert doc["reference"] == str(a) and doc["estimator"] == "sweep-v1"
     [row] = doc["maps"]
     true = p.inverse()
     t = row["transform"]

@@ -66,7 +66,7 @@ def test_the_example_estimator_aligns_and_an_entry_point_is_found(tmp_path, caps
     with pytest.raises(ConfigError, match="unknown estimator 'mine-v1'; did you mean 'mine-v0'"):
         estimate(g, g, "mine-v1")
     out = merge_maps([g, moved(g, p)], "max", estimate_alignment=True, estimator="mine-v0")
-    assert out.alignments[1].estimator == "sweep-v0"
+    assert out.alignments[1].estimator == "sweep-v0"  # the entry point names estimate_sweep, v0's default
 
 
 @pytest.mark.parametrize(

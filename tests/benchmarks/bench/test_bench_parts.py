@@ -27,8 +27,8 @@ def test_expansion_is_deterministic_and_uses_evaluation_seeds():
     a = expand(get_preset("quick"), master_seed=3)
     assert a == expand(get_preset("quick"), master_seed=3)
     assert a != expand(get_preset("quick"), master_seed=4)
-    # Three teams of known poses, and unknown poses placed by two estimators, in three worlds.
-    assert len({s.key for s in a}) == len(a) == (3 + 2) * 3 * get_preset("quick").trials_per_world
+    # Three teams of known poses, and unknown poses placed by three estimators, in three worlds.
+    assert len({s.key for s in a}) == len(a) == (3 + 3) * 3 * get_preset("quick").trials_per_world
     assert all(s.world_seed >= EVAL_SEED_MIN and s.seed >= EVAL_SEED_MIN for s in a)
     assert {s.world for s in a} == {"office-v1", "warehouse-v1", "cave-v1"}
     # quick runs the SLAM scenarios in the lived-in worlds; the -v0 ones keep dead reckoning.

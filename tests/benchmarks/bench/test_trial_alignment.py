@@ -46,14 +46,14 @@ def test_estimated_trial_records_its_alignment_and_keeps_the_true_mask():
 
 def test_unknown_poses_give_one_trial_per_estimator_on_the_same_seeds():
     sc = get_scenario("unknown-poses-v0")
-    assert sc.estimators == ("sweep-v0", "orb-v0") and sc.mapper == "graph-v1" and sc.robots == 3
+    assert sc.estimators == ("sweep-v1", "sweep-v0", "orb-v0") and sc.mapper == "graph-v1" and sc.robots == 3
     assert "unknown-poses-v0" in get_preset("quick").scenarios
     specs = expand(get_preset("quick"), scenarios=("unknown-poses-v0",), estimators=("orb-v0", "x.py:f"))
     by_index: dict[int, list] = {}
     for s in specs:
         by_index.setdefault(s.index, []).append(s)
     for twins in by_index.values():
-        assert [s.estimator for s in twins] == ["sweep-v0", "orb-v0", "x.py:f"]
+        assert [s.estimator for s in twins] == ["sweep-v1", "sweep-v0", "orb-v0", "x.py:f"]
         assert len({(s.world_seed, s.seed, s.noise_levels) for s in twins}) == 1
     assert len({s.key for s in specs}) == len(specs)
     # Known poses stay known unless every scenario is estimated.

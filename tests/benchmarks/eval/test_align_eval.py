@@ -12,7 +12,7 @@ from benchmarks.eval import align as ev
 from benchmarks.eval.config import ALIGN_WORLDS, AlignEvalConfig
 from mapping import ConfigError, Pose2
 from merge.align import CONFIDENCE_FEATURES, CONFIDENCE_SIGNS, ConfidenceModel, verify
-from tests.conftest import REAL_MAPS, room
+from tests.conftest import REAL_MAPS, room, run_cli
 
 
 def test_the_parts_share_no_world_and_each_has_plain_and_lived_in_ones():
@@ -150,3 +150,15 @@ def test_real_cases_are_labelled_and_estimated():
     assert len(rows["rigid"]["features"]) == len(CONFIDENCE_FEATURES)
     untimed = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
     assert untimed(ev.run_job(jobs[0])) == untimed(ev.run_job(jobs[0]))  # the same turns and shifts
+
+
+def test_cli_bad_options_are_one_line_before_any_work(tmp_path, capsys):
+    code, out, err = run_cli(
+        ["eval", "align", "--estimator", "sweep-v9", "--out", str(tmp_path / "o")], capsys
+    )
+    assert code == 2 and out == "" and "unknown estimator 'sweep-v9'" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+    code, out, err = run_cli(["eval", "align", "--seeds-per-world", "0"], capsys)
+    assert code == 2 and "Traceback" not in err
+    code, out, err = run_cli(["eval", "align", "--help"], capsys)
+    assert code == 0 and "calibration" in out and "--docs" in out
