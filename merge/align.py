@@ -95,7 +95,7 @@ class ConfidenceModel:
 
 
 #: The shipped confidence model (see :class:`ConfidenceModel`).
-CONFIDENCE_MODEL = ConfidenceModel(-4.77, (1.949, 0.0, -0.472, 0.0, 0.115))
+CONFIDENCE_MODEL = ConfidenceModel(-4.795, (1.954, 0.0, -0.473, 0.0, 0.117))
 #: The coarsest level of the sweep has at most this many cells on its longer side.
 COARSE_MAX_SIDE = 160
 #: Rotation peaks of the sweep that are refined (besides the feature baseline's estimate).
@@ -225,6 +225,15 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
     }
 
 
+def _normal_directions(walls: np.ndarray) -> np.ndarray:
+    """Per cell, the direction (radians, modulo pi) of the walls' normal, from the structure tensor:
+    unlike the gradient itself, it is right on a one-cell wall's ridge too."""
+    w = walls.astype(np.float32)
+    gx, gy = cv2.Sobel(w, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(w, cv2.CV_32F, 0, 1, ksize=3)
+    jxx, jyy, jxy = (cv2.GaussianBlur(v, (7, 7), 1.5) for v in (gx * gx, gy * gy, gx * gy))
+    return 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+
+
 def _constraint(walls: np.ndarray, where: np.ndarray) -> float:
     """How well the walls at ``where`` pin a translation down: the smaller eigenvalue of the sum of
     their unit normals' outer products (about the count of walls across the weakest direction).
@@ -234,11 +243,7 @@ def _constraint(walls: np.ndarray, where: np.ndarray) -> float:
     """
     if not where.any():
         return 0.0
-    w = walls.astype(np.float32)
-    gx, gy = cv2.Sobel(w, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(w, cv2.CV_32F, 0, 1, ksize=3)
-    # The structure tensor: its orientation is the wall's normal even on a one-cell wall's ridge.
-    jxx, jyy, jxy = (cv2.GaussianBlur(v, (7, 7), 1.5)[where] for v in (gx * gx, gy * gy, gx * gy))
-    theta = 0.5 * np.arctan2(2 * jxy, jxx - jyy)
+    theta = _normal_directions(walls)[where]
     c, s = np.cos(theta), np.sin(theta)
     m = np.array([[c @ c, c @ s], [c @ s, s @ s]], np.float64)
     return max(0.0, float(np.linalg.eigvalsh(m)[0]))
@@ -440,11 +445,8 @@ PRESELECT_PEAKS, PRESELECT_SPAN_RAD, PRESELECT_CLEAR = 4, math.radians(6.0), 2.5
 
 def _orientations(g: OccupancyGrid) -> np.ndarray:
     """Histogram (1 degree bins over [0, 180)) of the wall normals' directions in g's frame."""
-    w = _structure(g.occupied).astype(np.float32)
-    gx, gy = cv2.Sobel(w, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(w, cv2.CV_32F, 0, 1, ksize=3)
-    jxx, jyy, jxy = (cv2.GaussianBlur(v, (7, 7), 1.5) for v in (gx * gx, gy * gy, gx * gy))
-    walls = w > 0
-    theta = 0.5 * np.arctan2(2 * jxy[walls], jxx[walls] - jyy[walls]) + g.origin.yaw
+    walls = _structure(g.occupied)
+    theta = _normal_directions(walls)[walls] + g.origin.yaw
     hist = np.bincount(np.floor(np.degrees(theta) % 180.0).astype(np.int64) % 180, minlength=180)
     k = np.exp(-0.5 * (np.arange(-3, 4) / 1.0) ** 2)  # a circular Gaussian blur of one bin
     return np.convolve(np.concatenate([hist[-3:], hist, hist[:3]]).astype(np.float64), k, "valid")

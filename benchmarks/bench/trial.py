@@ -1,20 +1,23 @@
 """One benchmark trial: simulate, score, merge with every rule, judge against the truth.
 
 The inputs of every rule are the robots' maps warped onto the truth's grid
-with their true transforms (or, with ``estimate``, with the transforms
-estimated from the maps: robot 0's true transform anchors the team, as it
-would be anchored by any one known pose). Every merge and every input is judged
-by ψ against the truth *masked to the cells that at least one input observed,
+with their true transforms or, for a trial of an estimator, with the
+transforms it estimates from the maps (as ``gridmerge merge --estimate`` does:
+every pair estimated, made consistent, robot 0's true transform anchoring the
+team, as any one known pose would). Every merge and every input is judged by ψ
+against the truth *masked to the cells that at least one input observed,
 every input placed by its true transform*, whether it was merged or not, so
 that unexplored space does not swamp the differences between rules and every
 estimator is judged on the same cells; the unmasked ψ, ω and ``coverage`` (the
-share of the truth's free cells the merge knows) are recorded too.
+share of the truth's free cells the merge knows) are recorded too, and for an
+estimator's trial the same rule's ψ with the true transforms.
 
-With an estimated alignment that is refused (low confidence), the team is not
-merged: every rule's output is robot 0's map alone, which is what a careful
-system does. The row says so (``merged``), with each alignment's confidence and
-its error against the true relative pose, so a refusal can never pass for a
-good merge: its mask still holds every robot's cells, and its coverage is one robot's.
+A map that the estimator cannot place is left out of the merge; with none
+placed but robot 0, every rule's output is robot 0's map alone, which is what
+a careful system does. The row says which maps were placed, each one's
+confidence and error, and whether a merge happened, so a refusal can never pass
+for a good merge: its mask still holds every robot's cells, and its coverage
+is one robot's.
 """
 
 from __future__ import annotations

@@ -12,11 +12,7 @@ from benchmarks.bench.runner import DEFAULT_OUT, BenchConfig
 from benchmarks.bench.scenarios import PRESETS
 from benchmarks.cli.app import JsonOpt, app, emit_json, err_console, progress_bar
 
-bench_app = typer.Typer(
-    name="bench",
-    help="The merge benchmark (run with no command), and frozen case sets for other tools.",
-    rich_markup_mode=None,
-)
+bench_app = typer.Typer(name="bench", rich_markup_mode=None)
 app.add_typer(bench_app)
 
 

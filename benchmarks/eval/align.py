@@ -4,12 +4,15 @@ A case is a pair of maps, with the true pose of B's frame in A's frame where
 one exists, and how much of the smaller map the other shares. Four kinds:
 
 * ``sim``: two robots of one simulated team (three robots, the SLAM mapper),
-  each in its own frame; the truth comes from the simulator.
+  each in its own frame; the truth is where each SLAM map best lies in the
+  area they share, fitted to the true poses of its scans there
+  (:func:`benchmarks.bench.placement.local_placement`).
 * ``rigid``: a real map and a copy of it turned and shifted at random, redrawn
   on an axis-aligned grid; ``window``: two overlapping windows of a real map,
   the second turned and shifted the same way.
-* ``refuse``: pairs that must be refused: maps of different buildings (real and
-  simulated), and windows of one map that do not overlap.
+* ``sim-apart``, ``cross-place``, ``window-apart``: pairs that must be refused:
+  maps of different buildings (simulated and real), and windows of one map
+  that do not overlap; simulated pairs that share too little must be refused too.
 * ``cross-slam``: maps of one real place made by different SLAM systems. No
   truth exists, so these are judged by consistency: each pair estimated both
   ways must agree, and around a trio the estimates must close the cycle.
