@@ -155,8 +155,11 @@ def run_bench(
     md = to_markdown(summary, header=header, alignment=alignment_summary(rows))
     files = {"trials": store.csv_path, "summary": out_dir / "summary.md"}
     atomic_write_bytes(files["summary"], md.encode("utf-8"))
-    files["plot_gap"] = plot_psi_vs_gap(rows, out_dir / "psi_vs_noise_gap.png")
-    files["plot_oracle"] = plot_weighted_vs_oracle(rows, out_dir / "weighted_vs_oracle.png")
+    # The figures compare rules, so they hold the trials of true poses (all trials when there are none):
+    # a refused placement would put its own, much larger ψ among them.
+    shown = [r for r in rows if r["estimator"] == "true"] or rows
+    files["plot_gap"] = plot_psi_vs_gap(shown, out_dir / "psi_vs_noise_gap.png")
+    files["plot_oracle"] = plot_weighted_vs_oracle(shown, out_dir / "weighted_vs_oracle.png")
     if rrd is not None:
         from benchmarks.bench.recording import record_bench
 

@@ -419,7 +419,7 @@ def run(
 ) -> dict:
     """Build the set, estimate every case, fit and choose on the calibration part, judge on the test part.
 
-    Writes OUT/align_eval.md, .json, .png and OUT/cases.csv (one row per case and estimator).
+    Writes OUT/align_eval.md, .png and .json (which holds every row: one per case and estimator).
     """
     out = check_writable_dir(out_dir)
     rows: list[dict] = []
