@@ -16,6 +16,8 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from benchmarks.bench.executors import run_all
 from benchmarks.bench.scenarios import TrialSpec, expand, get_preset
 from mapping import ConfigError, Pose2, atomic_write_bytes, check_writable_dir, read_map, resample_onto
@@ -136,9 +138,7 @@ def import_merges(cases_dir: Path, merged_dir: Path, name: str, out_dir: Path) -
             resample_onto(read_map(cases_dir / m["map"]), truth.spec, p)
             for m, p in zip(case["maps"], poses, strict=True)
         ]
-        observed = placed[0].known.copy()
-        for g in placed[1:]:
-            observed |= g.known
+        observed = np.logical_or.reduce([g.known for g in placed])
         merged_path = merged_dir / f"{case['case']}.yaml"
         if merged_path.exists():
             # A bad file is one clear error naming it (read_map's), like every other input.

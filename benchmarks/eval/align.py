@@ -183,22 +183,14 @@ def build_cases(job: dict) -> list[dict]:
             place_a, place_b = (local_placement(r, both, sim.truth) for r in (a, b))
             truth = place_a.inverse().compose(place_b)
             s = shared(a.map, b.map, truth)
-            cases.append(
-                {
-                    "name": f"{job['world']}/{job['k']}/r{i}-r{j}",
-                    "a": a.map,
-                    "b": b.map,
-                    "truth": truth,
-                    "shared": s,
-                    "tolerance": SIM_TOLERANCE,
-                    "must_refuse": s < REFUSE_BELOW_SHARED,
-                }
-            )
+            name = f"{job['world']}/{job['k']}/r{i}-r{j}"
+            cases.append(_case(name, a.map, b.map, truth, s, s < REFUSE_BELOW_SHARED))
         return cases
     if kind == "sim-apart":
         maps = [_simulate(w, 1, 0.2, seed + n, config).robots[0].map for n, w in enumerate(job["worlds"])]
         return [_case(f"{job['group']}/{job['k']}", maps[0], maps[1], None, 0.0, True)]
-    grids = [load_real(name, path) for name in job["names"] for n, path in real_map_paths() if n == name]
+    paths = dict(real_map_paths())
+    grids = [load_real(name, paths[name]) for name in job["names"]]
     name = "+".join(job["names"])
     if kind == "cross-place":
         return [_case(name, grids[0], grids[1], None, 0.0, True)]

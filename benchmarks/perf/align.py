@@ -34,12 +34,11 @@ def pair() -> tuple[str, OccupancyGrid, OccupancyGrid]:
     name = "willow_garage/willow_garage.yaml"
     if name in paths:
         grid = load_real(name, paths[name])
-        span = SIDE / max(grid.shape)
         label = f"{name}: columns 0-{SIDE} against columns {max(grid.shape) - SIDE}-{max(grid.shape)}, turned"
     else:
         grid = office(SIDE + SIDE // 10, np.random.default_rng(0))[0]
-        span = SIDE / max(grid.shape)
         label = f"synthetic office ({SIDE + SIDE // 10} cells a side; ../shared/real_maps absent)"
+    span = SIDE / max(grid.shape)
     return label, window(grid, 0.0, span), rigid_copy(window(grid, 1.0 - span, 1.0), TRUE_POSE)
 
 

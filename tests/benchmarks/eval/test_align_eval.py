@@ -111,7 +111,7 @@ def test_the_threshold_clears_every_wrong_case_and_the_tally_counts():
     assert ev.tally(rows, 0.6)["wrong_accepted"] == 1
 
 
-def test_cross_slam_pairs_are_judged_both_ways_and_around_trios():
+def test_cross_slam_pairs_are_judged_both_ways():
     def cs(case, pose, conf=0.9):
         return {
             "kind": "cross-slam",
