@@ -22,10 +22,12 @@ minimised over the motions:
   cannot show what was never seen, and coverage is not local quality.
 * ``δ`` ranges over ``[-S, S]^2`` with ``S =`` :data:`MAX_SHIFT_CELLS`, ``θ``
   over ``-Θ..Θ`` in steps of :data:`TURN_STEP_DEG` with ``Θ =``
-  :data:`MAX_TURN_DEG`. Odometry drift moves and turns a locally perfect
-  fragment off its truth; without the search such a fragment would be "poor"
-  although it looks exactly like a good one. The search makes labels measure
-  local consistency (noise, doubled or blurred walls, holes, speckle) instead.
+  :data:`MAX_TURN_DEG`. Drift, or a SLAM map's misplaced piece, moves and
+  turns a locally perfect fragment off its truth; without the search such a
+  fragment would be "poor" although it looks exactly like a good one. A
+  misplacement is for alignment and cross-map consistency to judge, not a
+  26 x 26 view, so the search makes labels measure local consistency (noise,
+  doubled or blurred walls, holes, speckle) instead.
   ``max_shift_cells=0, max_turn_deg=0`` turns it off.
 
 A fragment is *good* when ``ψ_loc <=`` :data:`GOOD_PSI_CELLS`. The window w is
@@ -65,10 +67,11 @@ from quality.fragments import (
 )
 from quality.metrics import CLASSES, l1_distance_to
 
-#: Largest shift (cells, each axis) of a window searched when labelling.
-MAX_SHIFT_CELLS = 2
+#: Largest shift (cells, each axis) of a window searched when labelling: 0.6 m at the model's
+#: 0.05 m, so that a crisp piece a SLAM map misplaced as a whole is judged by its local consistency.
+MAX_SHIFT_CELLS = 12
 #: Largest turn (degrees, either way) of a window about its centre searched when labelling.
-MAX_TURN_DEG = 0.0
+MAX_TURN_DEG = 15.0
 #: Step of the turn search (degrees): a window's corners move about one cell per step.
 TURN_STEP_DEG = 3.0
 #: Truth cells farther than this (L1, cells) from every known map cell are not asked about.

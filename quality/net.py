@@ -129,13 +129,39 @@ class QualityNet(nn.Module):
         with the fragments. The FC layers act as 1 x 1 convolutions (dropout is
         the identity in eval mode, where this is used).
         """
-        f = x
-        blocks = zip(self.features[0::3], self.features[2::3], strict=True)
-        for conv, pool in blocks:
-            # max-pool before ReLU: the same values (ReLU is monotone), on a 4x smaller tensor.
-            f = torch.relu_(pool(conv(f)))  # (N, C, h, w)
+        c1, c2, c3 = self.features[0::3]
+        # Max-pool before ReLU: the same values (ReLU is monotone). The first block's
+        # convolution and 2 x 2 pool are fused (see _conv_pool_2): its full-resolution
+        # 8-channel output made the pass memory-bound. The second block runs channels-last,
+        # where CPU convolutions and pools of 8-16 channels are faster.
+        f = torch.relu_(_conv_pool_2(x, c1)).contiguous(memory_format=torch.channels_last)
+        f = torch.relu_(nn.functional.max_pool2d(c2(f), 2))
+        f = torch.relu_(_max_pool_3_2(c3(f)))  # (N, 32, h, w)
         hidden = torch.relu(nn.functional.conv2d(f, self.fc.weight[:, :, None, None], self.fc.bias))
         return nn.functional.conv2d(hidden, self.out.weight[:, :, None, None], self.out.bias)  # (N, 2, h, w)
+
+
+def _conv_pool_2(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
+    """``max_pool2d(conv(x), 2)`` as the maximum of the convolution's four stride-2 phases.
+
+    Each phase is the convolution at stride 2 from offset (a, b) in {0, 1}^2, so
+    the full-resolution output is never stored (equal to the unfused layers to
+    the bit in ``tests/quality/test_net.py``).
+    """
+    rows, cols = (x.shape[-2] - 2) // 2, (x.shape[-1] - 2) // 2  # a 3 x 3 valid conv, then pool 2 x 2/2
+    out = None
+    for a in (0, 1):
+        for b in (0, 1):
+            phase = nn.functional.conv2d(x[..., a:, b:], conv.weight, conv.bias, stride=2)
+            phase = phase[..., :rows, :cols]
+            out = phase if out is None else torch.maximum(out, phase)
+    return out
+
+
+def _max_pool_3_2(f: torch.Tensor) -> torch.Tensor:
+    """``max_pool2d(f, 3, stride=2)`` (floor mode), as a row then a column maximum of strided slices."""
+    r = torch.maximum(torch.maximum(f[:, :, :-2:2], f[:, :, 1:-1:2]), f[:, :, 2::2])
+    return torch.maximum(torch.maximum(r[..., :-2:2], r[..., 1:-1:2]), r[..., 2::2])
 
 
 def encode(prob: np.ndarray) -> torch.Tensor:
@@ -152,7 +178,12 @@ def lattice_shape(
 
 @torch.no_grad()
 def dense_good_prob(
-    net: QualityNet, prob: np.ndarray, *, tile_outputs: int = TILE_OUTPUTS, device: str = "cpu"
+    net: QualityNet,
+    prob: np.ndarray,
+    *,
+    tile_outputs: int = TILE_OUTPUTS,
+    needed: np.ndarray | None = None,
+    device: str = "cpu",
 ) -> np.ndarray:
     """P(good) of every stride-8 fragment of a map, ``(rows, cols)`` float32 (see :func:`lattice_shape`).
 
@@ -164,15 +195,23 @@ def dense_good_prob(
     18 cells their edge views share and their outputs abut exactly. Peak
     memory is bounded by the tile size (about ``8 x (8 t + 18)^2`` floats for
     the first feature map), not by the map's.
+
+    ``needed``, a boolean ``(rows, cols)`` mask, skips the tiles that hold no
+    needed output (they are left 0): a turned view's empty corners and a
+    real map's unexplored margins cost nothing.
     """
     if tile_outputs < 1:
         raise ValueError(f"tile_outputs must be >= 1, got {tile_outputs=}")
     net.eval()
     rows, cols = lattice_shape(prob.shape)
+    if needed is not None and needed.shape != (rows, cols):
+        raise ValueError(f"needed has shape {needed.shape}, the lattice {(rows, cols)}")
     out = np.zeros((rows, cols), np.float32)
     span = EVAL_STEP * (tile_outputs - 1) + RECEPTIVE_CELLS
     for i0 in range(0, rows, tile_outputs):
         for j0 in range(0, cols, tile_outputs):
+            if needed is not None and not needed[i0 : i0 + tile_outputs, j0 : j0 + tile_outputs].any():
+                continue
             r, c = i0 * EVAL_STEP + VIEW_OFFSET, j0 * EVAL_STEP + VIEW_OFFSET
             tile = encode(prob[r : r + span, c : c + span])[None, None].to(device)  # (1, 1, th, tw)
             p = torch.softmax(net.dense_logits(tile), dim=1)[0, 1]  # (th', tw')

@@ -26,8 +26,6 @@ from mapping import (
     OccupancyGrid,
     OutputError,
     atomic_write_bytes,
-    resample_onto,
-    turn_about_centre,
     warp_values,
 )
 from quality.fragments import (
@@ -40,6 +38,7 @@ from quality.fragments import (
     region_on_grid,
     region_sums,
     to_model_resolution,
+    turned_view,
 )
 from quality.model import QualityModel, load_model
 
@@ -96,21 +95,29 @@ def _as_model(model: QualityModel | str | Path | None) -> QualityModel:
     return model if isinstance(model, QualityModel) else load_model(model)
 
 
-def quarter_turns(a: np.ndarray) -> list[tuple[np.ndarray, int]]:
-    """``a`` turned by 0, 1, 2 and 3 quarter turns, each with its ``k``."""
-    return [(np.rot90(a, k), k) for k in range(4)]
-
-
 def lattice_good(
     model: QualityModel, grid: OccupancyGrid, *, tile_outputs: int = TILE_OUTPUTS
 ) -> tuple[np.ndarray, np.ndarray]:
     """The qualifying stride-8 fragments of ``grid`` (first cells) and their P(good), from one dense pass."""
-    pos = lattice_positions(qualifying_windows(grid), EVAL_STEP)
+    return _lattice_good(model, grid.prob, qualifying_windows(grid), tile_outputs)
+
+
+def _lattice_good(
+    model: QualityModel, prob: np.ndarray, windows: np.ndarray, tile_outputs: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lattice_good` from a map's probabilities and its qualifying windows.
+
+    Taking both as arrays lets the quarter turns of a view reuse them turned:
+    ``np.rot90`` of a map's qualifying windows are exactly the turned map's.
+    Only the tiles that hold a qualifying fragment are computed.
+    """
+    pos = lattice_positions(windows, EVAL_STEP)
     if not len(pos):
         return pos, np.zeros(0, np.float32)
     from quality.net import dense_good_prob  # torch: only once a map is judged
 
-    dense = dense_good_prob(model.net, grid.prob, tile_outputs=tile_outputs)
+    needed = windows[::EVAL_STEP, ::EVAL_STEP]
+    dense = dense_good_prob(model.net, prob, tile_outputs=tile_outputs, needed=needed)
     return pos, dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
 
 
@@ -147,15 +154,11 @@ def score(
     """
     m = _as_model(model)
     g = to_model_resolution(grid, m.resolution_m)
-    # Samples at half the map's own spacing (at least 2 x 2 per model cell).
-    supersample = max(2, round(2.0 * m.resolution_m / grid.resolution_m))
     total, count = np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)
     pooled: list[np.ndarray] = []
     for deg in VIEW_TURNS_DEG:
-        canvas, pose = turn_about_centre(
-            grid.spec, math.radians(deg), resolution_m=m.resolution_m, cells_multiple=EVAL_STEP
-        )
-        view = resample_onto(grid, canvas, pose, supersample=supersample)
+        view, pose = turned_view(grid, math.radians(deg), m.resolution_m)
+        canvas = view.spec
         # Region sums per 8 x 8 block of the view (its sides are multiples of 8, so the blocks
         # of its quarter turns line up): 64 times less memory than per cell.
         blocks = GridSpec(
@@ -164,9 +167,11 @@ def score(
             canvas.origin,
         )
         view_total, view_count = np.zeros(blocks.shape), np.zeros(blocks.shape)
-        for logodds, k in quarter_turns(view.logodds):
-            pos, good = lattice_good(m, view.with_logodds(logodds), tile_outputs=tile_outputs)
-            turned_blocks = (logodds.shape[0] // EVAL_STEP, logodds.shape[1] // EVAL_STEP)
+        prob, windows = view.prob, qualifying_windows(view)
+        for k in range(4):  # the view's quarter turns
+            turned_prob = np.rot90(prob, k)
+            pos, good = _lattice_good(m, turned_prob, np.rot90(windows, k), tile_outputs)
+            turned_blocks = (turned_prob.shape[0] // EVAL_STEP, turned_prob.shape[1] // EVAL_STEP)
             t, c = region_sums(good, pos, turned_blocks, step=EVAL_STEP)
             view_total += np.rot90(t, -k)
             view_count += np.rot90(c, -k)

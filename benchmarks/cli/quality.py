@@ -47,9 +47,13 @@ def fragments(
         list[str] | None,
         typer.Option(
             "--world",
-            help=f"World id to use (repeatable; default: the clean worlds, {', '.join(TRAINING_WORLDS)}).",
+            help=f"World id to use (repeatable; default: the lived-in worlds, {', '.join(TRAINING_WORLDS)}).",
         ),
     ] = None,
+    mapper: Annotated[
+        str,
+        typer.Option("--mapper", help="The robots' mapper (see `gridmerge simulate --help`)."),
+    ] = FragmentsConfig.mapper,
     balance: Annotated[bool, typer.Option("--balance", help="Keep as many poor as good fragments.")] = False,
     source: Annotated[
         str,
@@ -92,6 +96,7 @@ def fragments(
         robots=robots,
         duration_s=duration,
         worlds=tuple(world or ()),
+        mapper=mapper,
         balance=balance,
         source=source,
         max_shift_cells=max_shift,

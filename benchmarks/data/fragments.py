@@ -38,11 +38,9 @@ from mapping import (
     ConfigError,
     MapWarning,
     OccupancyGrid,
-    Pose2,
     check_writable_dir,
     read_map,
-    resample_onto,
-    union_canvas,
+    turned,
     write_map,
 )
 from mapping.io import UNKNOWN_PIXEL, encode_pgm, grid_to_pixels
@@ -50,10 +48,14 @@ from quality.corrupt import corrupted
 from quality.dataset import SPLITS, write_dataset
 from quality.fragments import qualifying_windows, random_positions, to_model_resolution
 from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG, LabelConfig, label_fragments
+from sim.mappers import check_mapper
 
-#: The worlds training data and the quality evaluation are made of by default: the clean ``-v0``
-#: worlds (the lived-in ``-v1`` ones are for the quality issue to move to).
-TRAINING_WORLDS = ("cave-v0", "maze-v0", "office-v0", "warehouse-v0")
+#: The worlds training data and the quality evaluation are made of by default: the lived-in
+#: ``-v1`` worlds (clutter, glass, people), whose maps look like real places' maps.
+TRAINING_WORLDS = ("cave-v1", "office-v1", "warehouse-v1")
+#: The robots' mapper for training data and the quality evaluation: scan matching and loop
+#: closure, so that the defects are SLAM's (doubled walls, misrotated pieces), as in real maps.
+TRAINING_MAPPER = "graph-v1"
 #: World seeds of split s are SPLIT_SEED_BASE[s] + 0, 1, 2, ...: disjoint worlds per split.
 SPLIT_SEED_BASE = {"train": 0, "val": 300_000, "test": 600_000}
 #: Share of the maps that go to each split.
@@ -79,6 +81,7 @@ class FragmentsConfig:
     robots: int = 2
     duration_s: float = 60.0
     worlds: tuple[str, ...] = ()
+    mapper: str = TRAINING_MAPPER
     balance: bool = False
     source: str = "sim"
     max_shift_cells: int = MAX_SHIFT_CELLS
@@ -93,6 +96,7 @@ class FragmentsConfig:
             )
         if self.per_map < 1 or self.robots < 1 or not self.duration_s > 0:
             raise ConfigError("per_map and robots must be >= 1 and duration_s > 0")
+        check_mapper(self.mapper)
         self.label_config()  # refuses a label search out of range
         if self.source not in SOURCES:
             raise ConfigError(f"source must be one of {SOURCES}, got source={self.source!r}")
@@ -118,6 +122,7 @@ class MapJob:
     duration_s: float
     per_map: int
     source: str
+    mapper: str
     randomisation: list[dict] = field(default_factory=list)
 
 
@@ -147,6 +152,7 @@ def plan_jobs(config: FragmentsConfig, world_ids: Sequence[str] = TRAINING_WORLD
                     duration_s=config.duration_s,
                     per_map=config.per_map,
                     source=config.source,
+                    mapper=config.mapper,
                     randomisation=[
                         {
                             "trinary": bool(rng.random() < 0.5),
@@ -186,12 +192,14 @@ def as_published(grid: OccupancyGrid, *, trinary: bool, unknown_grey: int) -> Oc
 def rotate_pair(
     grid: OccupancyGrid, truth: OccupancyGrid, yaw_rad: float
 ) -> tuple[OccupancyGrid, OccupancyGrid]:
-    """Turn a map and its truth together by ``yaw_rad`` onto one new axis-aligned grid."""
+    """A map and its truth (on one grid) at the model resolution, turned together by ``yaw_rad``.
+
+    The turn is a user's (:func:`mapping.turned`: nearest cell, at the map's own
+    resolution), so the network learns the staircases a map drawn at an angle has.
+    """
     if yaw_rad == 0.0:
-        return grid, truth
-    pose = Pose2(0.0, 0.0, yaw_rad)
-    spec = union_canvas([truth.spec], [pose], resolution_m=truth.resolution_m)
-    return resample_onto(grid, spec, pose), resample_onto(truth, spec, pose)
+        return to_model_resolution(grid), to_model_resolution(truth)
+    return to_model_resolution(turned(grid, yaw_rad)), to_model_resolution(turned(truth, yaw_rad))
 
 
 # -- one map ---------------------------------------------------------------------------
@@ -219,6 +227,7 @@ def _simulate(
             noise=noise,
             seed=job.sim_seed,
             duration_s=job.duration_s,
+            mapper=job.mapper,
             resolution_m=job.resolution_m,
             laser=LaserConfig(beams=job.beams, range_max_m=job.range_max_m),
         )
@@ -248,7 +257,6 @@ def robot_maps(job: MapJob, *, perfect_localisation: bool = False) -> list[Robot
     for (grid, level), dr in zip(maps, job.randomisation, strict=True):
         grid = as_published(grid, trinary=dr["trinary"], unknown_grey=dr["unknown_grey"])
         g, t = rotate_pair(grid, truth, dr["yaw_rad"])
-        g, t = to_model_resolution(g), to_model_resolution(t)
         pos = random_positions(qualifying_windows(g), job.per_map, np.random.default_rng(dr["seed"]))
         out.append(RobotMap(g, t, pos, level, dr))
     return out

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
-from benchmarks.data.fragments import TRAINING_WORLDS
+from benchmarks.data.fragments import TRAINING_MAPPER, TRAINING_WORLDS
 from benchmarks.data.real_maps import load_real, real_map_paths
 from benchmarks.eval.config import QualityEvalConfig
 from benchmarks.seeds import EVAL_SEED_MIN
@@ -59,10 +59,18 @@ TURNS_DEG = (17.0, 45.0, 120.0)
 PSI_BAND_EDGES_CELLS = (0.5, 1.0, LabelConfig().good_psi_cells, 2.0, 3.0, 5.0, 10.0)
 
 
-def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisation: bool = False):
+def held_out_maps(
+    runs_per_level: int,
+    duration_s: float,
+    *,
+    mapper: str = TRAINING_MAPPER,
+    perfect_localisation: bool = False,
+):
     """Yield (record, map on the truth's grid, truth) for every held-out simulation.
 
-    ``perfect_localisation``: the levels' scan noise without their odometry drift and pose jumps.
+    The maps are made as the training maps are (:data:`TRAINING_WORLDS`, ``mapper``), on
+    world seeds no training job reaches. ``perfect_localisation``: the levels' scan noise
+    without their odometry drift and pose jumps.
     """
     from sim import NoiseProfile, SimConfig, run_simulation
 
@@ -80,6 +88,7 @@ def held_out_maps(runs_per_level: int, duration_s: float, *, perfect_localisatio
                     else None,
                     seed=EVAL_SEED_MIN + world_seed,
                     duration_s=duration_s,
+                    mapper=mapper,
                 )
                 result = run_simulation(cfg)
                 rec = {"world": world, "world_seed": world_seed, "sim_seed": cfg.seed, "noise_level": level}
@@ -111,6 +120,7 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
         "correct_no_search": int((pred == lab_no_search.good).sum()),
         "good_labels": int(lab.good.sum()),
         "good_labels_no_search": int(lab_no_search.good.sum()),
+        "labels_changed_by_search": int((lab.good != lab_no_search.good).sum()),
         **psi_band_counts(lab.psi_local, lab.good, report.fragment_good),
     }
 
@@ -176,13 +186,18 @@ def scatter_png(rows: list[dict]) -> bytes:
     return png_bytes(fig)
 
 
+def _fmt(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
+
+
 def markdown(summary: dict) -> str:
     s = summary
     lines = [
         "# Map quality without the truth: evaluation",
         "",
         f"Model: `{s['model']}`. Held-out maps: {s['maps']} (world seeds >= {EVAL_SEED_MIN:,}, "
-        f"worlds {', '.join(s['worlds'])}, noise levels 0-1). Command: `{s['command']}`.",
+        f"worlds {', '.join(s['worlds'])}, mapper `{s['mapper']}`, noise levels 0-1). "
+        f"Command: `{s['command']}`.",
         "",
         "## 1. Fragment accuracy on held-out worlds",
         "",
@@ -192,13 +207,17 @@ def markdown(summary: dict) -> str:
         f"| {s['fragment_accuracy']:.3f} (balanced {s['balanced_accuracy']:.3f}) |",
         f"| without the search | {s['fragments']} | {s['fragment_accuracy_no_search']:.3f} |",
         "",
-        "| noise level | fragments | accuracy | good labels | good labels without the search |",
-        "|---|---|---|---|---|",
+        f"The local alignment search changes {s['labels_changed_by_search']:.1%} of the labels "
+        f"(search: {s['label_config']['max_shift_cells']} cells, {s['label_config']['max_turn_deg']:g}°).",
+        "",
+        "| noise level | fragments | accuracy | good labels | good labels without the search | mean score |",
+        "|---|---|---|---|---|---|",
     ]
     for lv, d in s["per_noise_level"].items():
+        mean = "n/a" if d["mean_score"] is None else f"{d['mean_score']:.3f}"
         lines.append(
             f"| {lv} | {d['fragments']} | {d['accuracy']:.3f} | {d['good_share']:.3f} "
-            f"| {d['good_share_no_search']:.3f} |"
+            f"| {d['good_share_no_search']:.3f} | {mean} |"
         )
     lines += [
         "",
@@ -217,25 +236,36 @@ def markdown(summary: dict) -> str:
     ]
     for name, d in s["spearman"].items():
         lines.append(f"| {name} | {d['psi']:+.3f} | {d['psi_unmasked']:+.3f} |")
+    c = s["label_ceiling"]
+    lines.append(
+        f"| the labels' ceiling: each map's share of good labels "
+        f"| {c['psi']:+.3f} | {c['psi_unmasked']:+.3f} |"
+    )
     lines += [
         "",
         "![score vs psi](score_vs_psi.png)",
         "",
         "## 4. Real maps",
         "",
-        "| map | cells | resolution (m) | score | fragments | score change turned "
+        "| map | cells | resolution (m) | score | lattice score | fragments | score change turned "
         + " / ".join(f"{d:g}°" for d in TURNS_DEG)
         + " | heatmap |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in s["real_maps"]:
-        sc = "n/a" if r["score"] is None else f"{r['score']:.3f}"
         turns = " / ".join("n/a" if d is None else f"{d:+.3f}" for d in r["turned_score_change"].values())
         lines.append(
-            f"| {r['map']} | {r['shape'][1]}x{r['shape'][0]} | {r['resolution_m']:g} | {sc} "
-            f"| {r['fragments']} | {turns} | [png]({r['heatmap']}) |"
+            f"| {r['map']} | {r['shape'][1]}x{r['shape'][0]} | {r['resolution_m']:g} | {_fmt(r['score'])} "
+            f"| {_fmt(r['lattice_score'])} | {r['fragments']} | {turns} | [png]({r['heatmap']}) |"
         )
+    lines += ["", f"Median score of the maps with a YAML: {_fmt(s['real_map_median_score'])}."]
     return "\n".join(lines) + "\n"
+
+
+def median_score(real: list[dict]) -> float | None:
+    """Median score of the real maps that come with a YAML (the bare images are extra)."""
+    scores = [r["score"] for r in real if r["score"] is not None and r["map"].endswith(".yaml")]
+    return float(np.median(scores)) if scores else None
 
 
 def held_out_count(runs_per_level: int) -> int:
@@ -266,8 +296,10 @@ def run(
     for lv in NOISE_LEVELS:
         sel = [r for r in rows if r["noise_level"] == lv]
         f = sum(r["fragments"] for r in sel)
+        scores = [r["score"] for r in sel if r["score"] is not None]
         per_level[f"{lv:.1f}"] = {
             "fragments": f,
+            "mean_score": float(np.mean(scores)) if scores else None,
             "accuracy": sum(r["correct"] for r in sel) / max(f, 1),
             "good_share": sum(r["good_labels"] for r in sel) / max(f, 1),
             "good_share_no_search": sum(r["good_labels_no_search"] for r in sel) / max(f, 1),
@@ -284,6 +316,9 @@ def run(
     for name in BASELINES:
         vals = [r["baselines"][name] for r in scored]
         corr[name] = {"psi": spearman(vals, psi), "psi_unmasked": spearman(vals, psi_u)}
+    # What a perfect classifier of the labels would reach: each map's share of good labels.
+    share = [r["good_labels"] / r["fragments"] if r["fragments"] else math.nan for r in scored]
+    ceiling = {"psi": spearman(share, psi), "psi_unmasked": spearman(share, psi_u)}
     atomic_write_bytes(out / "score_vs_psi.png", scatter_png(scored))
     real = []
     heat_dir = out / "heatmaps"
@@ -303,6 +338,7 @@ def run(
                 "shape": list(grid.shape),
                 "resolution_m": grid.resolution_m,
                 "score": rep.score,
+                "lattice_score": rep.lattice_score,
                 "fragments": rep.fragments,
                 "turned_score_change": changes,
                 "heatmap": str(heat.relative_to(out)),
@@ -313,18 +349,22 @@ def run(
         "command": command,
         "maps": len(rows),
         "worlds": sorted({r["world"] for r in rows}),
+        "mapper": TRAINING_MAPPER,
         "fragments": n_frag,
         "fragment_accuracy": sum(r["correct"] for r in rows) / max(n_frag, 1),
         "balanced_accuracy": balanced_accuracy(confusion(rows)),
         "fragment_accuracy_no_search": sum(r["correct_no_search"] for r in rows) / max(n_frag, 1),
+        "labels_changed_by_search": sum(r["labels_changed_by_search"] for r in rows) / max(n_frag, 1),
         "per_noise_level": per_level,
         "accuracy_by_psi_local": accuracy_by_psi_band(rows),
         "spearman": corr,
+        "label_ceiling": ceiling,
         "cnn_beats_every_baseline": all(
             abs(corr["CNN score"]["psi"]) > abs(d["psi"]) for k, d in corr.items() if not k.startswith("CNN")
         ),
         "label_config": asdict(LabelConfig()),
         "real_maps": real,
+        "real_map_median_score": median_score(real),
         "held_out": rows,
     }
     atomic_write_bytes(out / "report.json", (json.dumps(summary, indent=1) + "\n").encode())

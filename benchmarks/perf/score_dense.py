@@ -2,7 +2,12 @@
 
 ``python -m benchmarks.perf.score_dense --json``. Both give P(good) for every
 fragment on the stride-8 lattice of a 1000 x 1000 map; they must agree to 1e-4
-(``max_abs_diff``) before they are timed. ``--memory`` also scores a
+(``max_abs_diff``) before they are timed. Then, on a 2000 x 2000 map
+(``--score-size``), the whole of ``quality.score`` with the default model
+against one dense pass of the seed network over that map (``score_vs_dense``:
+the issue's limit is 8), and the dense pass's multiply-accumulates per second
+against those of plain ``conv2d`` calls of the same layer shapes on one tile
+(``macs``: what the pooling, ReLU and tiling cost on top). ``--memory`` also scores a
 4000 x 4000 map in a fresh process, once with the dense pass alone
 (``memory_4000_dense``) and once with the whole of ``quality.score``, 16
 turned views and the region map (``memory_4000_score``), and reports each
@@ -16,13 +21,18 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from functools import partial
 
 import numpy as np
+import torch
 
 from benchmarks.perf.common import best_time_s, parser, report
-from quality.fragments import extract
+from mapping import OccupancyGrid
+from quality import score
+from quality.fragments import EVAL_STEP, RECEPTIVE_CELLS, TILE_OUTPUTS, extract
 from quality.model import load_model
 from quality.net import batched_good_prob, dense_good_prob, lattice_shape
+from quality.score import VIEW_TURNS_DEG
 
 _MEMORY_CHILD = """
 import json, resource, time
@@ -53,16 +63,63 @@ def lattice_fragments(prob: np.ndarray) -> np.ndarray:
     return extract(prob, pos)
 
 
+def random_map(n: int, rng: np.random.Generator) -> np.ndarray:
+    """An ``n x n`` map of probabilities, every cell known: 5 % walls, 30 % grey, the rest free."""
+    prob = np.where(rng.random((n, n)) < 0.05, 1.0, np.where(rng.random((n, n)) < 0.3, 0.5, 0.0))
+    return prob.astype(np.float32)
+
+
+def layer_inputs(net, side: int) -> list[tuple[torch.Tensor, torch.Tensor, tuple[int, ...]]]:
+    """Each convolution of the dense pass over a ``side``-cell tile: (weight, bias, its input's shape)."""
+    c1, c2, c3 = net.features[0::3]
+    a = (side - 2) // 2  # conv 3x3 then pool 2x2/2
+    b = (a - 2) // 2
+    c = (b - 2 - 3) // 2 + 1  # conv 3x3 then pool 3x3/2
+    return [
+        (c1.weight, c1.bias, (1, 1, side, side)),
+        (c2.weight, c2.bias, (1, 8, a, a)),
+        (c3.weight, c3.bias, (1, 16, b, b)),
+        (net.fc.weight[:, :, None, None], net.fc.bias, (1, 32, c, c)),
+        (net.out.weight[:, :, None, None], net.out.bias, (1, 50, c, c)),
+    ]
+
+
+@torch.no_grad()
+def mac_rates(net, *, repeat: int) -> dict:
+    """Multiply-accumulates per second of one dense tile, and of bare conv2d calls of its layer shapes."""
+    side = EVAL_STEP * (TILE_OUTPUTS - 1) + RECEPTIVE_CELLS
+    tile = torch.from_numpy(random_map(side, np.random.default_rng(1)) * 2 - 1)[None, None]
+    layers = layer_inputs(net, side)
+    assert net.dense_logits(tile).shape[-2:] == layers[-1][2][-2:]
+    macs, plain_s = 0, 0.0
+    for weight, bias, shape in layers:
+        x = torch.randn(shape, generator=torch.Generator().manual_seed(0))
+        y = torch.nn.functional.conv2d(x, weight, bias)
+        macs += y.numel() * weight[0].numel()
+        plain_s += best_time_s(partial(torch.nn.functional.conv2d, x, weight, bias), repeat=repeat)
+    dense_s = best_time_s(lambda: net.dense_logits(tile), repeat=repeat)
+    return {
+        "tile_cells": [side, side],
+        "macs": macs,
+        "dense_tile_s": dense_s,
+        "dense_gmac_per_s": macs / dense_s / 1e9,
+        "plain_conv2d_s": plain_s,
+        "plain_conv2d_gmac_per_s": macs / plain_s / 1e9,
+        "dense_over_plain": dense_s / plain_s,
+    }
+
+
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--size", type=int, default=1000, help="side of the timed map (cells)")
+    p.add_argument("--score-size", type=int, default=2000, help="side of the map scored whole (cells)")
     p.add_argument("--memory", action="store_true", help="also measure peak memory on a 4000 x 4000 map")
     args = p.parse_args()
-    net = load_model().net
+    model = load_model()
+    net = model.net
     rng = np.random.default_rng(0)
     n = args.size
-    prob = np.where(rng.random((n, n)) < 0.05, 1.0, np.where(rng.random((n, n)) < 0.3, 0.5, 0.0))
-    prob = prob.astype(np.float32)
+    prob = random_map(n, rng)
     dense = dense_good_prob(net, prob)
     batched = batched_good_prob(net, lattice_fragments(prob)).reshape(dense.shape)
     diff = float(np.abs(dense - batched).max())
@@ -79,6 +136,18 @@ def main() -> None:
         "ratio": t_ref / t_fast,
         "max_abs_diff": diff,
     }
+    big = random_map(args.score_size, rng)
+    grid = OccupancyGrid.from_prob(big, model.resolution_m)
+    t_pass = best_time_s(lambda: dense_good_prob(net, big), repeat=args.repeat)
+    t_score = best_time_s(lambda: score(grid, model=model), repeat=args.repeat)
+    result["score_vs_dense"] = {
+        "shape": [args.score_size] * 2,
+        "views": 4 * len(VIEW_TURNS_DEG),
+        "dense_pass_s": t_pass,
+        "score_s": t_score,
+        "ratio": t_score / t_pass,
+    }
+    result["macs"] = mac_rates(net, repeat=args.repeat)
     if args.memory:
         for what in ("dense", "score"):
             proc = subprocess.run(

@@ -156,24 +156,25 @@ def test_true_region_quality_on_own_cells():
 
 def test_label_defaults_are_the_documented_ones():
     """docs/quality.md: good when ψ_loc <= 1.5 cells (calibrated there: 97.9 % of noise-free fragments
-    good, >= 95 % asked for); shifts up to 2 cells, no turn (3 degree steps when on), truth asked within
-    2 cells of a known map cell; the window is the central 26 x 26 of the 32 x 32 fragment."""
+    good, >= 95 % asked for); shifts up to 12 cells and turns up to 15 degrees in 3 degree steps, truth
+    asked within 2 cells of a known map cell; the window is the central 26 x 26 of the 32 x 32 fragment."""
     from quality.labels import MAX_SHIFT_CELLS, MAX_TURN_DEG, TRUTH_REACH_CELLS, TURN_STEP_DEG
 
     assert GOOD_PSI_CELLS == 1.5
-    assert (MAX_SHIFT_CELLS, MAX_TURN_DEG, TURN_STEP_DEG, TRUTH_REACH_CELLS) == (2, 0.0, 3.0, 2)
+    assert (MAX_SHIFT_CELLS, MAX_TURN_DEG, TURN_STEP_DEG, TRUTH_REACH_CELLS) == (12, 15.0, 3.0, 2)
     cfg = LabelConfig()
     assert (cfg.good_psi_cells, cfg.max_shift_cells, cfg.max_turn_deg, cfg.turn_step_deg) == (
         1.5,
-        2,
-        0.0,
+        12,
+        15.0,
         3.0,
     )
     assert (cfg.truth_reach_cells, cfg.size, cfg.view_cells, cfg.view_offset) == (2, 32, 26, 3)
 
 
 def test_turns_are_symmetric_steps_including_zero():
-    assert LabelConfig().turns_rad().tolist() == [0.0]
+    assert LabelConfig(max_turn_deg=0.0).turns_rad().tolist() == [0.0]
+    np.testing.assert_allclose(np.rad2deg(LabelConfig().turns_rad()), np.arange(-15, 16, 3))
     np.testing.assert_allclose(
         np.rad2deg(LabelConfig(max_turn_deg=7.0, turn_step_deg=3.0).turns_rad()), [-6, -3, 0, 3, 6]
     )

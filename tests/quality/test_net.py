@@ -70,6 +70,34 @@ def test_tiling_does_not_change_the_result():
         assert float(np.abs(dense_good_prob(net, prob, tile_outputs=t) - whole).max()) < 1e-5
 
 
+@pytest.mark.parametrize("side", [26, 27, 101])
+def test_fused_pools_equal_the_layers(side):
+    """dense_logits fuses the first conv with its pool and splits the 3 x 3/2 pool: same values."""
+    from quality.net import _conv_pool_2, _max_pool_3_2
+
+    net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
+    x = torch.randn(2, 1, side, side + 3, generator=torch.Generator().manual_seed(1))
+    want = torch.nn.functional.max_pool2d(net.features[0](x), 2)
+    assert torch.equal(_conv_pool_2(x, net.features[0]), want)
+    y = torch.randn(1, 32, side, side + 1, generator=torch.Generator().manual_seed(2))
+    assert torch.equal(_max_pool_3_2(y), torch.nn.functional.max_pool2d(y, 3, 2))
+
+
+def test_tiles_without_a_needed_output_are_skipped():
+    net = QualityNet(generator=torch.Generator().manual_seed(2)).eval()
+    prob = np.random.default_rng(3).random((130, 99)).astype(np.float32)
+    whole = dense_good_prob(net, prob, tile_outputs=4)
+    needed = np.zeros(lattice_shape(prob.shape), bool)
+    needed[1, 5] = needed[9, 0] = True  # tiles (0, 1) and (2, 0) of 4 x 4 outputs
+    part = dense_good_prob(net, prob, tile_outputs=4, needed=needed)
+    computed = np.zeros_like(needed)
+    computed[0:4, 4:8] = computed[8:12, 0:4] = True
+    np.testing.assert_array_equal(part[computed], whole[computed])
+    assert (part[~computed] == 0).all()
+    with pytest.raises(ValueError, match="needed has shape"):
+        dense_good_prob(net, prob, needed=needed[1:])
+
+
 def test_dihedral_covers_the_eight_symmetries():
     x = torch.arange(16.0).reshape(1, 1, 4, 4).repeat(8, 1, 1, 1)
     y = dihedral(x, torch.arange(8))

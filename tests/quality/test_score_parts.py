@@ -6,7 +6,7 @@ import pytest
 
 from mapping import OccupancyGrid, OutputError
 from quality import load_model, score
-from quality.fragments import extract
+from quality.fragments import extract, qualifying_windows
 from quality.net import batched_good_prob
 from quality.score import (
     GOOD_RGB,
@@ -16,7 +16,6 @@ from quality.score import (
     QualityReport,
     heatmap_rgb,
     lattice_good,
-    quarter_turns,
     write_heatmap,
 )
 
@@ -57,12 +56,13 @@ def test_view_turns_are_sixteen_orientations_none_the_maps_own():
     assert all(t % 90 for t in turns)
 
 
-def test_quarter_turns():
-    a = np.arange(6).reshape(2, 3)
-    turns = quarter_turns(a)
-    assert [k for _, k in turns] == [0, 1, 2, 3]
-    for t, k in turns:
-        np.testing.assert_array_equal(t, np.rot90(a, k))
+def test_quarter_turned_windows_are_the_turned_maps_windows(clean_and_noisy):
+    """score() turns a view's qualifying windows with np.rot90 instead of filtering each quarter turn."""
+    g = clean_and_noisy[1]
+    windows = qualifying_windows(g)
+    for k in (1, 2, 3):
+        turned = g.with_logodds(np.rot90(g.logodds, k))
+        np.testing.assert_array_equal(np.rot90(windows, k), qualifying_windows(turned))
 
 
 def test_lattice_good_is_the_networks_p_good_of_each_qualifying_fragment(clean_and_noisy, model):

@@ -235,13 +235,10 @@ def test_datasets_of_lived_in_worlds_are_byte_identical(tmp_path):
 
     cfg = FragmentsConfig(maps=3, per_map=20, duration_s=8.0, worlds=("office-v1",))
     assert {j.world for j in plan_jobs(cfg)} == {"office-v1"}
-    # The default stays on the clean worlds (the quality issue moves it).
-    assert {j.world for j in plan_jobs(FragmentsConfig(maps=8))} == {
-        "cave-v0",
-        "maze-v0",
-        "office-v0",
-        "warehouse-v0",
-    }
+    # The default is the lived-in worlds, mapped with SLAM.
+    default = plan_jobs(FragmentsConfig(maps=8))
+    assert {j.world for j in default} == {"cave-v1", "office-v1", "warehouse-v1"}
+    assert {j.mapper for j in default} == {"graph-v1"}
     generate(cfg, tmp_path / "a")
     generate(cfg, tmp_path / "b")
     assert (tmp_path / "a" / "manifest.json").read_bytes() == (tmp_path / "b" / "manifest.json").read_bytes()

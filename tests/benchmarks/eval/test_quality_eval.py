@@ -27,8 +27,10 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     assert exc.value.code == 0
     summary = json.loads(capsys.readouterr().out)
     report = json.loads((tmp_path / "report.json").read_text())
-    assert summary["maps"] == len(report["held_out"]) == 4 * len(quality_eval.NOISE_LEVELS)
+    worlds = quality_eval.TRAINING_WORLDS
+    assert summary["maps"] == len(report["held_out"]) == len(worlds) * len(quality_eval.NOISE_LEVELS)
     assert all(r["world_seed"] >= EVAL_SEED_MIN for r in report["held_out"])
+    assert summary["worlds"] == sorted(worlds) and summary["mapper"] == quality_eval.TRAINING_MAPPER
     n = sum(r["fragments"] for r in report["held_out"])
     assert summary["fragments"] == n > 0
     rows = report["held_out"]
@@ -55,13 +57,24 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     rho = spearmanr([r["score"] for r in scored], [r["psi_cells"] for r in scored]).statistic
     assert summary["spearman"]["CNN score"]["psi"] == pytest.approx(rho)
     assert rho < 0  # a higher score goes with a smaller distance to the truth
+    # The labels' ceiling: how each map's share of good labels ranks the maps.
+    share = [r["good_labels"] / r["fragments"] for r in scored]
+    ceiling = spearmanr(share, [r["psi_cells"] for r in scored]).statistic
+    assert summary["label_ceiling"]["psi"] == pytest.approx(ceiling)
+    changed = sum(r["labels_changed_by_search"] for r in rows)
+    assert summary["labels_changed_by_search"] == pytest.approx(changed / n)
+    # The search only forgives: it can only turn poor labels good.
+    assert changed == good_labels - sum(r["good_labels_no_search"] for r in rows)
     # Noise-free maps get better labels than the noisiest ones.
     share = {lv: d["good_share"] for lv, d in summary["per_noise_level"].items()}
     assert share["0.0"] > share["1.0"]
+    levels = summary["per_noise_level"].values()
+    assert all(d["mean_score"] is None or 0.0 <= d["mean_score"] <= 1.0 for d in levels)
     assert (tmp_path / "report.md").read_text().startswith("# Map quality without the truth")
     assert (tmp_path / "score_vs_psi.png").read_bytes()[:4] == b"\x89PNG"
     (real,) = summary["real_maps"]
     assert real["map"] == "site/rooms.yaml" and real["fragments"] > 0
+    assert 0.0 <= real["lattice_score"] <= 1.0 and summary["real_map_median_score"] == real["score"]
     assert set(real["turned_score_change"]) == {f"{d:g}" for d in quality_eval.TURNS_DEG}
     assert all(abs(v) < 1.0 for v in real["turned_score_change"].values())
     assert (tmp_path / real["heatmap"]).read_bytes()[:4] == b"\x89PNG"
