@@ -125,15 +125,18 @@ def resample_onto(
         return OccupancyGrid(out, target.resolution_m, target.origin)
     occupied = np.zeros(target.shape, np.int32)  # samples per cell, up to supersample**2
     free = np.zeros(target.shape, np.int32)
+    # Nearest sampling copies cells, so the classes can be warped instead of the log-odds:
+    # one byte per cell (0 unknown, also outside the map; 1 free; 2 occupied).
+    classes = src.free.astype(np.uint8) + 2 * src.occupied.astype(np.uint8)
     res, (ox, oy, yaw) = target.resolution_m, target.origin
     c, s = math.cos(yaw), math.sin(yaw)
     for i in range(supersample):
         for j in range(supersample):
             du, dv = ((j + 0.5) / supersample - 0.5) * res, ((i + 0.5) / supersample - 0.5) * res
             shifted = GridSpec(target.shape, res, Pose2(ox + c * du - s * dv, oy + s * du + c * dv, yaw))
-            sample = OccupancyGrid(warp_values(src.logodds, src.spec, shifted, src_to_target), res)
-            occupied += sample.occupied
-            free += sample.free
+            sample = warp_values(classes, src.spec, shifted, src_to_target)
+            occupied += sample == 2
+            free += sample == 1
     out = np.zeros(target.shape, np.float32)
     out[2 * free >= supersample**2] = -LOGODDS_LIMIT
     out[occupied > 0] = LOGODDS_LIMIT

@@ -193,8 +193,7 @@ def turned_view(
     class-aware (``resample_onto(..., supersample=)``): the turn then breaks a
     wall into fine steps, not into the coarse staircase one nearest sample
     per cell makes. Returns the view and the pose of the map's frame in the
-    view's. Training maps are turned with this same function, so that the
-    network learns turned walls as it will be shown them.
+    view's.
     """
     canvas, pose = turn_about_centre(grid.spec, yaw_rad, resolution_m=resolution_m, cells_multiple=EVAL_STEP)
     supersample = max(2, round(2.0 * resolution_m / grid.resolution_m))

@@ -28,6 +28,9 @@ if TYPE_CHECKING:
 
 #: The model that ships with the package (``score`` uses it when given none).
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "models" / "default.pt"
+#: Shipped models by id (``load_model("seed-v0")``, ``--model seed-v0``): the seed's QualityNet
+#: trained by ``scripts/train_default_model.sh``.
+SHIPPED_MODELS = {"seed-v0": DEFAULT_MODEL_PATH}
 #: Identifies gridmerge QualityNet checkpoints among other torch files.
 CHECKPOINT_FORMAT = "gridmerge-qualitynet"
 CHECKPOINT_VERSION = 1
@@ -135,12 +138,12 @@ def read_checkpoint(path: str | Path) -> dict:
 
 
 def load_model(path: str | Path | None = None) -> QualityModel:
-    """Load a QualityNet checkpoint; ``None`` loads the shipped default model.
+    """Load a QualityNet checkpoint; ``None`` or a shipped id (:data:`SHIPPED_MODELS`) loads a shipped one.
 
-    >>> load_model().net.training
-    False
+    >>> load_model().net.training, load_model("seed-v0") is load_model()
+    (False, True)
     """
-    if path is None:
+    if path is None or str(path) in SHIPPED_MODELS:
         return _default_model()
     path = Path(path)
     return model_from_checkpoint(read_checkpoint(path), path=path)

@@ -3,14 +3,15 @@
 #
 #   scripts/train_default_model.sh [WORK_DIR]
 #
-# 1. `gridmerge fragments` simulates 120 runs (2 robots each) over every world id,
-#    with domain randomisation, and auto-labels 200 random fragments per robot map
-#    (dataset seed 0; world seeds < 1,000,000; splits by world).
+# 1. `gridmerge fragments` simulates 120 runs (2 robots each, graph-v1 SLAM) over the
+#    lived-in -v1 worlds, with domain randomisation, and auto-labels 200 random fragments
+#    per robot map with the 12-cell / 15 degree alignment search (dataset seed 0; world
+#    seeds < 1,000,000; splits by world).
 # 2. `gridmerge train` trains QualityNet for 30 epochs (seed 0, Adam 1e-3, batch 20),
 #    keeping the epoch with the lowest validation loss, and writes the checkpoint
 #    (with the dataset manifest's SHA-256, its seed and config) and its curves.
 # 3. The checkpoint is copied into the package.
-# About 2 minutes of simulation and 3 minutes of training on 2 idle CPU cores (measured 2026-12-14).
+# About 3 minutes of simulation and labelling and 4 of training on 2 CPU cores (measured 2026-12-16).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK="${1:-build/default-model}"

@@ -42,7 +42,7 @@ def quality_report(
         "gridmerge-results/quality_eval"
     ),
     model: Annotated[
-        Path | None, typer.Option("--model", help="A checkpoint (default: the shipped one).")
+        Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")
     ] = None,
     runs_per_level: Annotated[
         int, typer.Option("--runs-per-level", min=1, help="Held-out runs per world and noise level.")

@@ -77,7 +77,7 @@ def merge(
         float, typer.Option("--reject-below", help="Quality under which reject drops.")
     ] = RuleParams.reject_below,
     model: Annotated[
-        Path | None, typer.Option("--model", help="Quality model checkpoint (default: shipped).")
+        Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")
     ] = None,
     rrd: Annotated[
         Path | None, typer.Option("--rrd", help="Rerun recording of the inputs and the merge.")

@@ -199,7 +199,7 @@ def train(
 def score(
     map_path: Annotated[Path, typer.Argument(help="A ROS map YAML, or a PGM/PNG with --resolution.")],
     model: Annotated[
-        Path | None, typer.Option("--model", help="A checkpoint (default: the shipped one).")
+        Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")
     ] = None,
     heatmap: Annotated[
         Path | None, typer.Option("--heatmap", help="Write the region-quality PNG here.")

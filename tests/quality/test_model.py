@@ -21,10 +21,18 @@ def test_round_trip(tmp_path):
 
 
 def test_default_model_ships_and_records_its_data():
+    """The shipped seed-v0 was trained on the training data's defaults (SLAM maps, the wide label search)."""
+    from benchmarks.data.fragments import FragmentsConfig
+
     m = load_model()
-    assert m.path == DEFAULT_MODEL_PATH
+    assert m.path == DEFAULT_MODEL_PATH and load_model("seed-v0") is m
     assert len(m.meta["dataset"]["manifest_sha256"]) == 64
     assert "seed" in m.meta["config"] and m.meta["history"]["val_loss"]
+    data = m.meta["dataset"]["config"]
+    defaults = FragmentsConfig()
+    assert (data["mapper"], data["worlds"]) == (defaults.mapper, [])
+    search = (defaults.max_shift_cells, defaults.max_turn_deg)
+    assert (data["max_shift_cells"], data["max_turn_deg"]) == search
 
 
 @pytest.mark.parametrize(
