@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mapping import GridSpec, MapValueError, OccupancyGrid, Pose2, resample, resample_onto, turn_about_centre
+from mapping import GridSpec, MapValueError, OccupancyGrid, resample
 
 #: Side of a fragment in cells (the seed's 32).
 FRAGMENT_CELLS = 32
@@ -179,25 +179,6 @@ def to_model_resolution(grid: OccupancyGrid, resolution_m: float = MODEL_RESOLUT
     if math.isclose(grid.resolution_m, resolution_m, rel_tol=1e-6):
         return grid
     return resample(grid, resolution_m)
-
-
-def turned_view(
-    grid: OccupancyGrid, yaw_rad: float, resolution_m: float = MODEL_RESOLUTION_M
-) -> tuple[OccupancyGrid, Pose2]:
-    """``grid`` turned by ``yaw_rad`` about its centre, at ``resolution_m``, as the scorer views it.
-
-    The view's canvas is centred on the map's centre, its sides a multiple of
-    :data:`EVAL_STEP` (so the views of a quarter-turned map are the same
-    views, turned, and their lattices line up). It samples the map at half
-    the map's own spacing, at least 2 x 2 points per view cell, combined
-    class-aware (``resample_onto(..., supersample=)``): the turn then breaks a
-    wall into fine steps, not into the coarse staircase one nearest sample
-    per cell makes. Returns the view and the pose of the map's frame in the
-    view's.
-    """
-    canvas, pose = turn_about_centre(grid.spec, yaw_rad, resolution_m=resolution_m, cells_multiple=EVAL_STEP)
-    supersample = max(2, round(2.0 * resolution_m / grid.resolution_m))
-    return resample_onto(grid, canvas, pose, supersample=supersample), pose
 
 
 def region_on_grid(region: np.ndarray, region_spec: GridSpec, spec: GridSpec) -> np.ndarray:

@@ -25,12 +25,16 @@ from mapping import (
     GridSpec,
     OccupancyGrid,
     OutputError,
+    Pose2,
     atomic_write_bytes,
+    resample_onto,
+    turn_about_centre,
     warp_values,
 )
 from quality.fragments import (
     EVAL_STEP,
     FRAGMENT_CELLS,
+    MODEL_RESOLUTION_M,
     TILE_OUTPUTS,
     lattice_positions,
     mean_or_nan,
@@ -38,7 +42,6 @@ from quality.fragments import (
     region_on_grid,
     region_sums,
     to_model_resolution,
-    turned_view,
 )
 from quality.model import QualityModel, load_model
 
@@ -93,6 +96,25 @@ class QualityReport:
 
 def _as_model(model: QualityModel | str | Path | None) -> QualityModel:
     return model if isinstance(model, QualityModel) else load_model(model)
+
+
+def turned_view(
+    grid: OccupancyGrid, yaw_rad: float, resolution_m: float = MODEL_RESOLUTION_M
+) -> tuple[OccupancyGrid, Pose2]:
+    """``grid`` turned by ``yaw_rad`` about its centre, at ``resolution_m``, as the scorer views it.
+
+    The view's canvas is centred on the map's centre, its sides a multiple of
+    :data:`EVAL_STEP` (so the views of a quarter-turned map are the same
+    views, turned, and their lattices line up). It samples the map at half
+    the map's own spacing, at least 2 x 2 points per view cell, combined
+    class-aware (``resample_onto(..., supersample=)``): the turn then breaks a
+    wall into fine steps, not into the coarse staircase one nearest sample
+    per cell makes. Returns the view and the pose of the map's frame in the
+    view's.
+    """
+    canvas, pose = turn_about_centre(grid.spec, yaw_rad, resolution_m=resolution_m, cells_multiple=EVAL_STEP)
+    supersample = max(2, round(2.0 * resolution_m / grid.resolution_m))
+    return resample_onto(grid, canvas, pose, supersample=supersample), pose
 
 
 def lattice_good(

@@ -7,7 +7,8 @@ fragment on the stride-8 lattice of a 1000 x 1000 map; they must agree to 1e-4
 against one dense pass of the seed network over that map (``score_vs_dense``:
 the issue's limit is 8), and the dense pass's multiply-accumulates per second
 against those of plain ``conv2d`` calls of the same layer shapes on one tile
-(``macs``: what the pooling, ReLU and tiling cost on top). ``--memory`` also scores a
+(``macs``: the fused pass, pools and ReLU included, against the unfused
+layers' convolutions alone). ``--memory`` also scores a
 4000 x 4000 map in a fresh process, once with the dense pass alone
 (``memory_4000_dense``) and once with the whole of ``quality.score``, 16
 turned views and the region map (``memory_4000_score``), and reports each

@@ -136,3 +136,19 @@ def test_bad_training_config():
         TrainConfig(device="tpu")
     with pytest.raises(ConfigError, match="epochs"):
         TrainConfig(epochs=0)
+
+
+def test_mac_benchmark_layer_shapes_are_the_dense_passes():
+    """benchmarks/perf/score_dense.py counts MACs on the shapes each convolution sees in a tile."""
+    from benchmarks.perf.score_dense import layer_inputs
+
+    net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
+    side = 8 * 5 + 26
+    seen, f = [], torch.zeros(1, 1, side, side)
+    with torch.no_grad():
+        for layer in net.features:
+            if isinstance(layer, torch.nn.Conv2d):
+                seen.append(tuple(f.shape))
+            f = layer(f)
+    seen += [tuple(f.shape), (1, 50, *f.shape[-2:])]
+    assert [shape for _, _, shape in layer_inputs(net, side)] == seen
