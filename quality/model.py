@@ -143,9 +143,9 @@ def load_model(path: str | Path | None = None) -> QualityModel:
     >>> load_model().net.training, load_model("seed-v0") is load_model()
     (False, True)
     """
-    if path is None or str(path) in SHIPPED_MODELS:
+    path = DEFAULT_MODEL_PATH if path is None else SHIPPED_MODELS.get(str(path), Path(path))
+    if path == DEFAULT_MODEL_PATH:
         return _default_model()
-    path = Path(path)
     return model_from_checkpoint(read_checkpoint(path), path=path)
 
 

@@ -214,10 +214,9 @@ def markdown(summary: dict) -> str:
         "|---|---|---|---|---|---|",
     ]
     for lv, d in s["per_noise_level"].items():
-        mean = "n/a" if d["mean_score"] is None else f"{d['mean_score']:.3f}"
         lines.append(
             f"| {lv} | {d['fragments']} | {d['accuracy']:.3f} | {d['good_share']:.3f} "
-            f"| {d['good_share_no_search']:.3f} | {mean} |"
+            f"| {d['good_share_no_search']:.3f} | {_fmt(d['mean_score'])} |"
         )
     lines += [
         "",
@@ -317,7 +316,7 @@ def run(
         vals = [r["baselines"][name] for r in scored]
         corr[name] = {"psi": spearman(vals, psi), "psi_unmasked": spearman(vals, psi_u)}
     # What a perfect classifier of the labels would reach: each map's share of good labels.
-    share = [r["good_labels"] / r["fragments"] if r["fragments"] else math.nan for r in scored]
+    share = [r["good_labels"] / r["fragments"] for r in scored]  # scored maps have own fragments
     ceiling = {"psi": spearman(share, psi), "psi_unmasked": spearman(share, psi_u)}
     atomic_write_bytes(out / "score_vs_psi.png", scatter_png(scored))
     real = []
