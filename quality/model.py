@@ -129,7 +129,8 @@ def read_checkpoint(path: str | Path) -> dict:
 
     path = Path(path)
     if not path.is_file():
-        raise ModelError("model file does not exist", path=path)
+        shipped = ", ".join(SHIPPED_MODELS)
+        raise ModelError(f"model file does not exist (shipped models are named by id: {shipped})", path=path)
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch's unpickler raises anything (KeyError, ...) on garbage

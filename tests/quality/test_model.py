@@ -91,8 +91,11 @@ def test_not_ours_and_unsafe(tmp_path):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(ModelError, match="does not exist"):
+    """A missing file or an unknown id: the message names the shipped ids."""
+    with pytest.raises(ModelError, match=r"does not exist \(shipped models are named by id: seed-v0\)"):
         load_model(tmp_path / "nope.pt")
+    with pytest.raises(ModelError, match="does not exist"):
+        load_model("seed-v9")
 
 
 def test_cli_bad_model_is_one_line_and_exit_2(tmp_path):
