@@ -145,8 +145,13 @@ def expand(
     estimators: tuple[str, ...] = (),
     estimate: bool = False,
     options=None,
+    training: bool = False,
 ) -> list[TrialSpec]:
     """All trials of a preset, in a fixed order, with seeds spawned from ``master_seed``.
+
+    The seeds are evaluation seeds (>= ``EVAL_SEED_MIN``), or with ``training``
+    the training side's (below it), for tuning a rule on the benchmark's own
+    scenarios without ever seeing its trials (``gridmerge eval rules``).
 
     A scenario of unknown poses (or every scenario, with ``estimate``) gives one
     trial per estimator, its own and ``estimators``, all on the same seeds, so
@@ -173,7 +178,8 @@ def expand(
     for index, ((sc, world, k), child) in enumerate(zip(plan, children, strict=True)):
         # Benchmark worlds and robots use the evaluation seeds (>= EVAL_SEED_MIN), which
         # no training data is ever generated from.
-        world_seed, seed = (EVAL_SEED_MIN + int(v) for v in child.generate_state(2) % EVAL_SEED_MIN)
+        base = 0 if training else EVAL_SEED_MIN
+        world_seed, seed = (base + int(v) for v in child.generate_state(2) % EVAL_SEED_MIN)
         unknown = bool(sc.estimators) or estimate
         placed_by = tuple(dict.fromkeys((*sc.estimators, *estimators))) if unknown else (None,)
         specs += [

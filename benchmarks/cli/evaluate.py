@@ -24,12 +24,13 @@ from benchmarks.eval.config import (
     LabelStudyConfig,
     QualityEvalConfig,
     RealismConfig,
+    RuleStudyConfig,
 )
 
 eval_app = typer.Typer(
     name="eval",
     help="Evaluation reports: map quality on held-out worlds, what the labels allow, SLAM on real "
-    "logs, simulated maps against real ones.",
+    "logs, simulated maps against real ones, alignment confidence, what merge rules could gain.",
     no_args_is_help=True,
     rich_markup_mode=None,
 )
@@ -146,6 +147,55 @@ def label_report(
         summary = run(config, out, command=config.command(), progress=advance)
     if json_out:
         emit_json(summary)
+        return
+    typer.echo(markdown(summary), nl=False)
+
+
+@eval_app.command("rules")
+def rule_report(
+    out: Annotated[Path, typer.Option("--out", help="Folder for rule_study.md and .json.")] = Path(
+        "gridmerge-results/rule_study"
+    ),
+    trials_per_world: Annotated[
+        int, typer.Option("--trials-per-world", min=1, help="Trials per scenario and world.")
+    ] = RuleStudyConfig.trials_per_world,
+    duration: Annotated[
+        float, typer.Option("--duration", min=1.0, help="Simulated seconds each robot explores.")
+    ] = RuleStudyConfig.duration_s,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Master seed of the trials.")] = 0,
+    scenarios: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--scenario",
+            help="A scenario with true poses; repeat for several. Default: hetero-pair-v2, "
+            "homo-pair-v2 and team4-v2, the quick benchmark's.",
+        ),
+    ] = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Trials run side by side.")] = 2,
+    json_out: JsonOpt = False,
+) -> None:
+    """What any merge rule could gain over max, on training-side seeds (below 1,000,000).
+
+    Replays the quick benchmark's true-pose scenarios on seeds it never uses and
+    judges every rule by its masked ψ, beside two references that know the
+    truth: `choice` (the right reading wherever several maps know a cell) and
+    `drop` (also every wrong reading made unknown). Also runs the weighted vote
+    over a grid of its parameters, to tune them here and never on the
+    benchmark's seeds. Writes OUT/rule_study.md and .json.
+    """
+    from benchmarks.eval.rules import markdown, run, specs
+
+    config = RuleStudyConfig(
+        trials_per_world=trials_per_world,
+        duration_s=duration,
+        seed=seed,
+        scenarios=tuple(scenarios) if scenarios else RuleStudyConfig.scenarios,
+        workers=workers,
+    )
+    with progress_bar("trials", len(specs(config))) as advance:
+        summary = run(config, out, progress=advance)
+    if json_out:
+        emit_json({k: v for k, v in summary.items() if k != "rows"})
         return
     typer.echo(markdown(summary), nl=False)
 

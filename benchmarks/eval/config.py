@@ -164,3 +164,46 @@ class AlignEvalConfig:
         if self.seed != default.seed:
             parts.append(f"--seed {self.seed}")
         return " ".join(parts)
+
+
+#: The benchmark's scenarios with true poses that the rule study replays on training-side seeds.
+RULE_STUDY_SCENARIOS = ("hetero-pair-v2", "homo-pair-v2", "team4-v2")
+#: The weighted rule's parameter grid: sharpness k of the softmax, and the occupied share of the vote.
+RULE_SHARPNESS_GRID = (5.0, 10.0, 20.0, 40.0)
+RULE_SHARE_GRID = (0.05, 0.15, 0.3, 0.5)
+
+
+@dataclass(frozen=True)
+class RuleStudyConfig:
+    """What the rule study depends on: the quick preset's true-pose scenarios, on training-side seeds."""
+
+    trials_per_world: int = 4
+    duration_s: float = 40.0
+    seed: int = 0
+    scenarios: tuple[str, ...] = RULE_STUDY_SCENARIOS
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.trials_per_world < 1 or not self.duration_s > 0 or self.workers < 1 or not self.scenarios:
+            raise ConfigError(
+                "trials_per_world and workers must be >= 1, duration_s > 0 and scenarios not empty, "
+                f"got {self.trials_per_world=}, {self.duration_s=}, {self.workers=}, {self.scenarios=}"
+            )
+        from benchmarks.bench.scenarios import get_scenario
+
+        for s in self.scenarios:
+            if get_scenario(s).estimators:
+                raise ConfigError(f"the rule study merges with the true poses; scenario {s!r} estimates them")
+
+    def command(self) -> str:
+        default = RuleStudyConfig()
+        parts = ["gridmerge eval rules"]
+        if self.trials_per_world != default.trials_per_world:
+            parts.append(f"--trials-per-world {self.trials_per_world}")
+        if self.duration_s != default.duration_s:
+            parts.append(f"--duration {self.duration_s:g}")
+        if self.seed != default.seed:
+            parts.append(f"--seed {self.seed}")
+        if self.scenarios != default.scenarios:
+            parts += [f"--scenario {s}" for s in self.scenarios]
+        return " ".join(parts)
