@@ -69,6 +69,8 @@ class BenchConfig:
     def as_dict(self) -> dict:
         d = asdict(self)
         d["scenarios"] = list(self.scenarios) if self.scenarios else None
+        if self.scenarios:  # a subset keeps the preset's seeds; older subsets spawned their own
+            d["subset_seeds"] = "preset"
         for k in ("estimators", "methods"):  # left out when empty, so that older results resume
             if d[k]:
                 d[k] = list(d[k])

@@ -153,10 +153,14 @@ def expand(
     the training side's (below it), for tuning a rule on the benchmark's own
     scenarios without ever seeing its trials (``gridmerge eval rules``).
 
-    A scenario of unknown poses (or every scenario, with ``estimate``) gives one
-    trial per estimator, its own and ``estimators``, all on the same seeds, so
-    that the estimators are compared on the same maps. Trial indices number the
-    simulations: a trial and its twins placed by other estimators share one.
+    ``scenarios`` picks some of them: each trial keeps the index and seeds it
+    has in the whole preset, so a subset reruns exactly the rows it shares with
+    a full run. Scenarios outside the preset come after its own, in the order
+    given. A scenario of unknown poses (or every scenario, with ``estimate``)
+    gives one trial per estimator, its own and ``estimators``, all on the same
+    seeds, so that the estimators are compared on the same maps. Trial indices
+    number the simulations: a trial and its twins placed by other estimators
+    share one.
 
     >>> specs = expand(get_preset("smoke"), master_seed=7)
     >>> [s.key for s in specs]
@@ -165,8 +169,12 @@ def expand(
     True
     >>> [s.key for s in expand(get_preset("smoke"), estimators=("orb-v0",), estimate=True)][:1]
     ['hetero-pair-v0/office-v0/0/orb-v0']
+    >>> team = expand(get_preset("quick"), scenarios=("team4-v2",))
+    >>> team == [s for s in expand(get_preset("quick")) if s.scenario == "team4-v2"]
+    True
     """
-    chosen = [get_scenario(s) for s in (scenarios or preset.scenarios)]
+    wanted = list(dict.fromkeys(scenarios or preset.scenarios))
+    chosen = [get_scenario(s) for s in dict.fromkeys((*preset.scenarios, *wanted))]
     plan = [
         (sc, world, k)
         for sc in chosen
@@ -176,6 +184,8 @@ def expand(
     children = np.random.SeedSequence(master_seed).spawn(len(plan))
     specs = []
     for index, ((sc, world, k), child) in enumerate(zip(plan, children, strict=True)):
+        if sc.id not in wanted:
+            continue
         # Benchmark worlds and robots use the evaluation seeds (>= EVAL_SEED_MIN), which
         # no training data is ever generated from.
         base = 0 if training else EVAL_SEED_MIN

@@ -57,6 +57,8 @@ TURNS_DEG = (17.0, 45.0, 120.0)
 #: Upper edges (cells) of the ψ_loc bands whose accuracy is reported; the label threshold is one.
 #: Errors far from the threshold are fragments whose label the view cannot show, not near misses.
 PSI_BAND_EDGES_CELLS = (0.5, 1.0, LabelConfig().good_psi_cells, 2.0, 3.0, 5.0, 10.0)
+#: P(good) histogram bins of the fragments, for the threshold-free figures (:func:`separability`).
+P_GOOD_BINS = 100
 
 
 def held_out_maps(
@@ -106,7 +108,8 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
     g, t = to_model_resolution(grid, model.resolution_m), to_model_resolution(truth, model.resolution_m)
     lab = label_fragments(g, t, report.positions)
     lab_no_search = label_fragments(g, t, report.positions, NO_SEARCH)
-    pred = report.fragment_good >= 0.5
+    p_good = report.fragment_good
+    pred = p_good >= 0.5
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
     return {
         "score": report.score,
@@ -121,7 +124,11 @@ def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
         "good_labels": int(lab.good.sum()),
         "good_labels_no_search": int(lab_no_search.good.sum()),
         "labels_changed_by_search": int((lab.good != lab_no_search.good).sum()),
-        **psi_band_counts(lab.psi_local, lab.good, report.fragment_good),
+        **psi_band_counts(lab.psi_local, lab.good, p_good),
+        **{
+            f"p_good_hist_{name}": np.histogram(p_good[sel], P_GOOD_BINS, (0.0, 1.0))[0].tolist()
+            for name, sel in (("good", lab.good), ("poor", ~lab.good))
+        },
     }
 
 
@@ -132,6 +139,31 @@ def confusion(rows: list[dict]) -> list[list[int]]:
     correct_good = sum(r["correct_good"] for r in rows)
     correct_poor = sum(r["correct"] for r in rows) - correct_good
     return [[correct_poor, poor - correct_poor], [good - correct_good, correct_good]]
+
+
+def separability(rows: list[dict]) -> dict:
+    """How well P(good) separates the labels whatever the threshold: ROC AUC, and the best balanced accuracy.
+
+    From every map's P(good) histograms (:data:`P_GOOD_BINS` bins), so fragments
+    in one bin count as ties. The best balanced accuracy is taken over the bin
+    edges on the held-out fragments themselves: a ceiling of what moving the
+    0.5 threshold could give, not a threshold to use.
+
+    >>> sep = separability([{"p_good_hist_good": [0, 1, 3], "p_good_hist_poor": [2, 1, 0]}])
+    >>> round(sep["auc"], 4), round(sep["best_balanced_accuracy"], 4), sep["best_threshold"]
+    (0.9583, 0.875, 0.6666666666666666)
+    """
+    good = np.sum([r["p_good_hist_good"] for r in rows], axis=0).astype(np.float64)
+    poor = np.sum([r["p_good_hist_poor"] for r in rows], axis=0).astype(np.float64)
+    if not (good.sum() and poor.sum()):
+        return {"auc": None, "best_balanced_accuracy": None, "best_threshold": None}
+    below = np.concatenate([[0.0], np.cumsum(poor)[:-1]])  # poor fragments in lower bins
+    auc = float((good * (below + 0.5 * poor)).sum() / (good.sum() * poor.sum()))
+    # Threshold at the lower edge of bin i: good recall over bins >= i, poor recall over bins < i.
+    good_recall = np.cumsum(good[::-1])[::-1] / good.sum()
+    balanced = 0.5 * (good_recall + below / poor.sum())
+    i = int(np.argmax(balanced))
+    return {"auc": auc, "best_balanced_accuracy": float(balanced[i]), "best_threshold": i / len(good)}
 
 
 _BAND_KEYS = ("psi_band_fragments", "psi_band_correct", "psi_band_p_good_sum")
@@ -206,6 +238,11 @@ def markdown(summary: dict) -> str:
         f"| with the local alignment search (training labels) | {s['fragments']} "
         f"| {s['fragment_accuracy']:.3f} (balanced {s['balanced_accuracy']:.3f}) |",
         f"| without the search | {s['fragments']} | {s['fragment_accuracy_no_search']:.3f} |",
+        "",
+        "Whatever the threshold (from P(good) in "
+        f"{P_GOOD_BINS} bins): ROC AUC {_fmt(s['separability']['auc'])}; the best balanced accuracy over "
+        f"thresholds, on these fragments, {_fmt(s['separability']['best_balanced_accuracy'])} "
+        f"(at P(good) >= {_fmt(s['separability']['best_threshold'])}).",
         "",
         f"The local alignment search changes {s['labels_changed_by_search']:.1%} of the labels "
         f"(search: {s['label_config']['max_shift_cells']} cells, {s['label_config']['max_turn_deg']:g}°).",
@@ -352,6 +389,7 @@ def run(
         "fragments": n_frag,
         "fragment_accuracy": sum(r["correct"] for r in rows) / max(n_frag, 1),
         "balanced_accuracy": balanced_accuracy(confusion(rows)),
+        "separability": separability(rows),
         "fragment_accuracy_no_search": sum(r["correct_no_search"] for r in rows) / max(n_frag, 1),
         "labels_changed_by_search": sum(r["labels_changed_by_search"] for r in rows) / max(n_frag, 1),
         "per_noise_level": per_level,
