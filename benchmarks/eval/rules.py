@@ -36,6 +36,8 @@ from merge.rules import DEFAULT_PARAMS
 from quality.metrics import picture_distance
 
 REFERENCES = ("choice", "drop")
+#: The weighted vote's parameter grid, each point run with the network's and with the true quality.
+GRID = tuple(RuleParams(sharpness=k, occupied_share=s) for k in RULE_SHARPNESS_GRID for s in RULE_SHARE_GRID)
 
 
 def _classes(logodds: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -79,9 +81,6 @@ def _grid_key(source: str, params: RuleParams) -> str:
     return f"{source}/k={params.sharpness:g}/share={params.occupied_share:g}"
 
 
-GRID = tuple(RuleParams(sharpness=k, occupied_share=s) for k in RULE_SHARPNESS_GRID for s in RULE_SHARE_GRID)
-
-
 def run_trial(spec: TrialSpec) -> dict:
     """One trial's masked ψ (cells) for every rule, reference and grid point."""
     sim = simulate(spec)
@@ -115,16 +114,18 @@ def run_trial(spec: TrialSpec) -> dict:
     return row
 
 
-def gain(rows: list[dict], name: str) -> tuple[float, float]:
+def gain(rows: list[dict], name: str) -> tuple[float, float | None]:
     """Mean ψ of ``name`` below ``max``'s over ``rows``, as a share of ``max``'s (positive: better).
 
     Returns the gain and its standard error over the trials (of the paired
-    differences), which says how much of a difference between rules is luck.
+    differences; None for a single trial), which says how much of a
+    difference between rules is luck.
     """
     base = np.array([r["psi"]["max"] for r in rows])
     diff = base - np.array([r["psi"][name] for r in rows])
-    se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
-    return float(diff.mean() / base.mean()), se / float(base.mean())
+    if len(diff) < 2:
+        return float(diff.mean() / base.mean()), None
+    return float(diff.mean() / base.mean()), float(diff.std(ddof=1) / np.sqrt(len(diff)) / base.mean())
 
 
 def summarise(rows: list[dict], scenarios: tuple[str, ...]) -> dict:
@@ -175,6 +176,10 @@ def _pct(v: float) -> str:
     return f"{100 * v:+.1f} %"
 
 
+def _se(v: float | None) -> str:
+    return "n/a" if v is None else f"{100 * v:.1f}"
+
+
 def markdown(summary: dict) -> str:
     names = (*METHODS, *REFERENCES)
     lines = [
@@ -189,7 +194,7 @@ def markdown(summary: dict) -> str:
     ]
     for s, t in summary["scenarios"].items():
         cells = [
-            f"{t['mean_psi'][m]:.3f} ({_pct(t['gain_vs_max'][m])} ± {100 * t['gain_se'][m]:.1f})"
+            f"{t['mean_psi'][m]:.3f} ({_pct(t['gain_vs_max'][m])} ± {_se(t['gain_se'][m])})"
             if m != "max"
             else f"{t['mean_psi'][m]:.3f}"
             for m in names
