@@ -4,8 +4,8 @@ Every rule sees N maps already on one canvas, plus, for the quality rules, one
 region-quality array per map (P(good) in [0, 1], NaN where no fragment covers
 a cell). Cells between ROS's free and occupied thresholds count as unknown in
 every rule, so unknown never overrides known. A cell known to one map only
-is copied from it (the seed's first guideline). Where several maps know a
-cell, the rules differ:
+is copied from it (the seed's first guideline), except by ``prune``. Where
+several maps know a cell, the rules differ:
 
 * ``naive``: the log-odds **sum** of the maps that know it (independent
   evidence, as Bayesian fusion assumes), saturated at ``LOGODDS_LIMIT``.
@@ -28,6 +28,12 @@ cell, the rules differ:
 * ``reject``: as ``weighted``, but a map's cell is dropped where its quality
   is below :attr:`RuleParams.reject_below` and another map knows the cell at
   higher quality. The best map at a cell is never dropped.
+* ``prune``: as ``weighted``, after dropping every map's cells where its
+  quality is below :attr:`RuleParams.reject_below`, even where no other map
+  knows them (the cell is then unknown): a region the network is fairly sure
+  is poor does more harm than good, also alone. This breaks the seed's first
+  guideline on purpose; merging a map with itself gives it back without those
+  regions.
 * ``oracle``: ``weighted`` fed the true local quality instead of the CNN's
   (chosen by the caller; see :func:`merge.pipeline.merge_maps`).
 
@@ -60,12 +66,15 @@ class RuleParams:
     map's wall survives against a map calling the cell free unless the free
     map's quality is higher by more than 0.17. Both were chosen on simulated
     pairs from training-side seeds (below 1,000,000), never the benchmark's.
-    ``reject_below`` is the quality under which a map's region is dropped
-    where another map knows it better: 0.2, where the network is fairly sure
-    the region is poor. The seed's 0.5 between poor and good dropped too much
-    of the better map once scores came from turned views (``quality.score``),
-    which run lower: on ``--noise 0.1,0.9`` office pairs of seeds 6-16, mean
-    masked psi 8.60 cells at 0.2 against 8.65 at 0.5 (weighted 8.55, max 8.94).
+    ``reject_below`` is the quality under which a map's region is dropped,
+    where another map knows it better (``reject``) or everywhere (``prune``):
+    0.2, where the network is fairly sure the region is poor. The seed's 0.5
+    between poor and good dropped too much of the better map once scores came
+    from turned views (``quality.score``), which run lower: on ``--noise
+    0.1,0.9`` office pairs of seeds 6-16, mean masked psi 8.60 cells at 0.2
+    against 8.65 at 0.5 (weighted 8.55, max 8.94). For ``prune``, 0.2 also gave
+    the largest summed gain over ``max`` of 0.1-0.35 on two sets of the quick
+    benchmark's scenarios replayed on training-side seeds (docs/merge.md).
     """
 
     sharpness: float = 10.0
@@ -90,8 +99,8 @@ DEFAULT_PARAMS = RuleParams()
 class Fusion:
     """What a rule returns: the merged log-odds and each map's per-cell weight.
 
-    ``weights[i]`` is map i's share of each cell (they sum to 1 where any map
-    knows the cell, 0 elsewhere).
+    ``weights[i]`` is map i's share of each cell (they sum to 1 where the rule
+    kept some map's reading, 0 elsewhere).
     """
 
     logodds: np.ndarray
@@ -217,6 +226,21 @@ def fuse_reject(
     return _vote(logodds, keep, _softmax_weights(q, keep, params.sharpness), params.occupied_share)
 
 
+def fuse_prune(
+    logodds: np.ndarray, known: np.ndarray, quality: np.ndarray, params: RuleParams = DEFAULT_PARAMS
+) -> Fusion:
+    """``weighted`` after dropping every map's cells below ``reject_below``, also where no other knows them.
+
+    >>> lo = np.array([[[4.0, -4.0]], [[-4.0, 0.0]]], np.float32)
+    >>> q = np.array([[[0.1, 0.1]], [[0.6, 0.6]]])
+    >>> fuse_prune(lo, lo != 0, q).logodds.tolist()  # map 0 is poor in both cells: the second is lost
+    [[-4.0, 0.0]]
+    """
+    q = _filled_quality(quality, known)
+    keep = known & (q >= params.reject_below)
+    return _vote(logodds, keep, _softmax_weights(q, keep, params.sharpness), params.occupied_share)
+
+
 @dataclass(frozen=True)
 class MergeRule:
     """A registered rule: its id, the function, and which quality it needs.
@@ -240,10 +264,11 @@ RULES: dict[str, MergeRule] = {
         MergeRule("max-v0", fuse_max, None),
         MergeRule("weighted-v0", fuse_weighted, "estimated"),
         MergeRule("reject-v0", fuse_reject, "estimated"),
+        MergeRule("prune-v0", fuse_prune, "estimated"),
         MergeRule("oracle-v0", fuse_weighted, "true"),
     )
 }
-METHODS = ("naive", "max", "weighted", "reject", "oracle")
+METHODS = ("naive", "max", "weighted", "reject", "prune", "oracle")
 #: The seed's rule: fuse where both maps know a cell, weighted by their region quality.
 DEFAULT_METHOD = "weighted"
 

@@ -74,7 +74,7 @@ def merge(
         float, typer.Option("--occupied-share", help="Weight share that makes a cell occupied in the vote.")
     ] = RuleParams.occupied_share,
     reject_below: Annotated[
-        float, typer.Option("--reject-below", help="Quality under which reject drops.")
+        float, typer.Option("--reject-below", help="Quality under which reject and prune drop a map's cells.")
     ] = RuleParams.reject_below,
     model: Annotated[
         Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")

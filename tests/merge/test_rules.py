@@ -11,7 +11,7 @@ from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
 from merge import METHODS, RuleParams, get_rule, merge_aligned
 from merge.rules import DEFAULT_PARAMS
 
-RULES_WITH_QUALITY = ("weighted", "reject", "oracle")
+RULES_WITH_QUALITY = ("weighted", "reject", "prune", "oracle")
 
 
 def random_grid(rng: np.random.Generator, shape=(24, 30), unknown=0.4) -> OccupancyGrid:
@@ -33,33 +33,49 @@ def merge(method, grids, qualities):
 seeds = st.integers(0, 2**32 - 1)
 
 
+def kept(method: str, grid: OccupancyGrid, q: np.ndarray) -> np.ndarray:
+    """The cells of ``grid`` a rule keeps: all it knows, but for ``prune`` those of quality under the bar.
+
+    NaN quality counts as the map's mean quality over its known cells, as the rules fill it.
+    """
+    if method != "prune":
+        return grid.known
+    filled = np.where(np.isfinite(q), q, np.nanmean(np.where(grid.known, q, np.nan)))
+    return grid.known & (filled >= DEFAULT_PARAMS.reject_below)
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=seeds)
 @pytest.mark.parametrize("method", METHODS)
 def test_self_merge_gives_the_map_back(method, seed):
+    """Every rule gives a map merged with itself back; ``prune`` without its poor regions."""
     rng = np.random.default_rng(seed)
     g, q = random_grid(rng), random_quality(rng)
     out, _ = merge(method, [g, g], [q, q])
-    known = g.known
+    known = kept(method, g, q)
     assert np.array_equal(out.known, known)
+    assert method != "prune" or not known.all() and known.any()  # the random qualities prune some
     expected = np.clip(2 * g.logodds, -LOGODDS_LIMIT, LOGODDS_LIMIT) if method == "naive" else g.logodds
     np.testing.assert_allclose(out.logodds[known], expected[known], rtol=1e-6, atol=1e-6)
-    assert np.array_equal(out.occupied, g.occupied) and np.array_equal(out.free, g.free)
+    assert np.array_equal(out.occupied, g.occupied & known) and np.array_equal(out.free, g.free & known)
 
 
 @settings(max_examples=25, deadline=None)
 @given(seed=seeds)
 @pytest.mark.parametrize("method", METHODS)
 def test_unknown_never_overrides_known(method, seed):
+    """Where one map alone knows a cell, every rule copies it (``prune`` only where it is not poor)."""
     rng = np.random.default_rng(seed)
     a = random_grid(rng)
     b_lo = random_grid(rng).logodds.copy()
     b_lo[a.known] = 0.0  # B knows nothing where A knows something
     b = a.with_logodds(b_lo)
-    out, fusion = merge(method, [a, b], [random_quality(rng), random_quality(rng)])
-    np.testing.assert_array_equal(out.logodds[a.known], a.logodds[a.known])
-    np.testing.assert_array_equal(out.logodds[b.known], b.logodds[b.known])  # one-map regions are copied
-    assert np.all(out.logodds[~(a.known | b.known)] == 0)
+    qa, qb = random_quality(rng), random_quality(rng)
+    out, fusion = merge(method, [a, b], [qa, qb])
+    ka, kb = kept(method, a, qa), kept(method, b, qb)
+    np.testing.assert_array_equal(out.logodds[ka], a.logodds[ka])
+    np.testing.assert_array_equal(out.logodds[kb], b.logodds[kb])  # one-map regions are copied
+    assert np.all(out.logodds[~(ka | kb)] == 0)
     assert sum(fusion.shares()) == pytest.approx(1.0)
 
 
@@ -138,7 +154,7 @@ def test_n_maps_are_fused_jointly_order_free():
     rng = np.random.default_rng(3)
     grids = [random_grid(rng) for _ in range(4)]
     quals = [random_quality(rng) for _ in range(4)]
-    for method in ("naive", "weighted", "reject"):
+    for method in ("naive", "weighted", "reject", "prune"):
         ref = merge(method, grids, quals)[0]
         perm = [2, 0, 3, 1]
         got = merge(method, [grids[i] for i in perm], [quals[i] for i in perm])[0]

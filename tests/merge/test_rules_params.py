@@ -7,7 +7,16 @@ import pytest
 
 from mapping import LOGODDS_LIMIT, ConfigError, GridMismatchError, OccupancyGrid
 from merge import RuleParams, get_rule, merge_aligned
-from merge.rules import DEFAULT_PARAMS, RULES, Fusion, fuse_max, fuse_naive, fuse_reject, fuse_weighted
+from merge.rules import (
+    DEFAULT_PARAMS,
+    RULES,
+    Fusion,
+    fuse_max,
+    fuse_naive,
+    fuse_prune,
+    fuse_reject,
+    fuse_weighted,
+)
 
 
 def cells(*maps):
@@ -152,6 +161,24 @@ def test_reject_of_three_maps_compares_with_the_best_other():
     f = fuse_reject(lo, known, quality([0.1], [0.15], [0.9]))
     np.testing.assert_array_equal(f.weights[:, 0, 0], [0.0, 0.0, 1.0])  # both poor maps dropped
     assert f.logodds[0, 0] == -3.0
+
+
+def test_prune_drops_every_poor_cell_even_where_no_other_map_knows_it():
+    t = DEFAULT_PARAMS.reject_below
+    lo, known = cells([-2.0, 3.0, -2.0, 3.0], [-4.0, 0.0, -4.0, -4.0])
+    q = quality([t - 0.01, t - 0.01, t, 0.9], [t - 0.1, 0.9, t + 0.3, t - 0.05])
+    f = fuse_prune(lo, known, q)
+    assert f.logodds[0, 0] == 0.0 and not f.weights[:, 0, 0].any()  # both poor: the cell is unknown
+    assert f.logodds[0, 1] == 0.0  # A alone knows it, poorly: dropped, unlike every other rule
+    assert fuse_reject(lo, known, q).logodds[0, 1] == 3.0
+    assert f.weights[0, 0, 2] > 0  # exactly at the bar is kept
+    assert f.logodds[0, 3] == 3.0 and f.weights[1, 0, 3] == 0.0  # B poor, A good: A alone
+    # Nothing under the bar: plain weighted; a bar of 0 drops nothing.
+    np.testing.assert_array_equal(
+        fuse_prune(lo, known, q, RuleParams(reject_below=0.0)).logodds, fuse_weighted(lo, known, q).logodds
+    )
+    high = quality([0.8, 0.8, 0.8, 0.8], [0.7, 0.7, 0.7, 0.7])
+    np.testing.assert_array_equal(fuse_prune(lo, known, high).logodds, fuse_weighted(lo, known, high).logodds)
 
 
 def test_naive_sums_and_saturates_with_equal_weights():
