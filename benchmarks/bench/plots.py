@@ -16,6 +16,7 @@ COLOURS = {
     "max": "#1f77b4",
     "weighted": "#2ca02c",
     "reject": "#9467bd",
+    "prune": "#ff7f0e",
     "oracle": "#d62728",
 }
 

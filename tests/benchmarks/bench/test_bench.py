@@ -13,8 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.bench.plots import COLOURS
 from benchmarks.bench.results import TIMING_COLUMNS
 from benchmarks.cli import main
+from merge import METHODS
 
 RERUN = Path(sys.executable).parent / "rerun"
 
@@ -44,13 +46,9 @@ def baseline(tmp_path_factory) -> Path:
 
 def test_files_and_summary(baseline):
     rows = table(baseline)
-    assert len(rows) == 3 * 5 and {r["method"] for r in rows} == {
-        "naive",
-        "max",
-        "weighted",
-        "reject",
-        "oracle",
-    }
+    assert len(rows) == 3 * len(METHODS) and {r["method"] for r in rows} == set(METHODS)
+    assert set(METHODS) == {"naive", "max", "weighted", "reject", "prune", "oracle"}
+    assert set(COLOURS) == set(METHODS)  # every rule gets its colour in the figures
     summary = (baseline / "summary.md").read_text()
     assert "### hetero-pair-v0 (3 trials)" in summary and "| weighted |" in summary
     for png in ("psi_vs_noise_gap.png", "weighted_vs_oracle.png"):
@@ -111,7 +109,7 @@ def test_kill_at_any_moment_then_resume(baseline, tmp_path):
     finally:
         proc.wait(timeout=30)
     partial = table(out)
-    assert 0 < len(partial) < 15 and len(partial) % 5 == 0  # whole trials only
+    assert 0 < len(partial) < 3 * len(METHODS) and len(partial) % len(METHODS) == 0  # whole trials only
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert table(out) == table(baseline)

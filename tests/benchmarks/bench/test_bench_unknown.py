@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.cli import main
+from merge import METHODS
 from tests.benchmarks.bench.test_bench import bench, table
 
 ARGS = ("--scenario", "unknown-poses-v0", "--no-rrd")
@@ -24,7 +25,7 @@ def two_workers(tmp_path_factory) -> Path:
 
 def test_both_estimators_side_by_side_with_rates_and_true_poses(two_workers):
     rows = table(two_workers)
-    assert len(rows) == 3 * 3 * 5  # three simulations, three estimators, five rules
+    assert len(rows) == 3 * 3 * len(METHODS)  # three simulations, three estimators, every rule
     names = {"sweep-v1", "sweep-v0", "orb-v0"}
     assert {r["estimator"] for r in rows} == names and {r["trial"].rsplit("/", 1)[1] for r in rows} == names
     for r in rows:
