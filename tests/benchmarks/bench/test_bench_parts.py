@@ -14,6 +14,7 @@ from benchmarks.bench.summary import alignment_summary, bootstrap_ci, paired_p_v
 from benchmarks.bench.trial import TRUE_ALIGNMENT
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import ConfigError
+from merge import METHODS
 
 
 def test_unknown_ids_list_the_valid_ones():
@@ -132,7 +133,7 @@ def test_store_is_resumable_sorted_and_refuses_duplicates(tmp_path):
         ResultStore(tmp_path, {"preset": "quick"})
 
 
-ALL = {m: 1.0 for m in ("naive", "max", "weighted", "reject", "oracle")}
+ALL = {m: 1.0 for m in METHODS}
 
 
 def test_summary_statistics(tmp_path):
@@ -224,4 +225,4 @@ def test_incomplete_trials_are_dropped_and_rerun(tmp_path):
         again = ResultStore(tmp_path, {})
     assert again.done == {"s/w/0"}
     again.add_trial(_rows(1, ALL))
-    assert len(read_rows(tmp_path / "trials.csv")) == 10
+    assert len(read_rows(tmp_path / "trials.csv")) == 2 * len(ALL)

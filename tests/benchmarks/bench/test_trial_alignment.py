@@ -11,6 +11,7 @@ from benchmarks.bench.runner import BenchConfig, run_bench
 from benchmarks.bench.scenarios import expand, get_preset, get_scenario
 from benchmarks.bench.trial import run_trial
 from mapping import ConfigError
+from merge import METHODS
 from tests.conftest import REPO
 
 PLUGIN = f"{REPO / 'docs' / 'examples' / 'plugin.py'}"
@@ -83,7 +84,8 @@ def test_a_plugin_estimator_and_rule_run_in_the_benchmark_and_are_checked_first(
     out = run_bench(cfg, tmp_path / "b", workers=1)
     rows = (tmp_path / "b" / "trials.csv").read_text().splitlines()
     assert out.ran == 6  # three simulations, each placed by orb-v0 and by the plug-in
-    assert sum(f"{PLUGIN}:orb_or_sweep" in r for r in rows[1:]) == 3 * 6  # 3 trials x 6 rules
+    rules = len(METHODS) + 1  # the built-ins and the plug-in
+    assert sum(f"{PLUGIN}:orb_or_sweep" in r for r in rows[1:]) == 3 * rules
     assert sum(f"{PLUGIN}:FREE_WINS" in r for r in rows[1:]) == 6
     assert "hetero-pair-v0 / orb-v0" in out.summary_md
     assert f"hetero-pair-v0 / {PLUGIN}:orb_or_sweep" in out.summary_md

@@ -12,7 +12,7 @@ from benchmarks.eval import rules
 from benchmarks.eval.config import RuleStudyConfig
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import ConfigError, OccupancyGrid
-from merge import merge_maps
+from merge import METHODS, merge_maps
 from quality.metrics import picture_distance
 from tests.conftest import room, run_cli
 
@@ -66,7 +66,7 @@ def test_the_report_is_written_and_reproduces(tmp_path, capsys):
     report = json.loads((tmp_path / "a" / "rule_study.json").read_text())
     assert report["command"] == " ".join(["gridmerge", *argv[:-2]])
     (row,) = [r for r in report["rows"] if r["world"] == "office-v1"]
-    assert len(row["psi"]) == 5 + 2 + 2 * len(rules.GRID)
+    assert len(row["psi"]) == len(METHODS) + 2 + 2 * len(rules.GRID)
     assert row["psi"]["oracle"] == row["psi"]["true/k=10/share=0.15"]  # the grid's defaults are the rule's
     assert report["best_weighted"] in report["grid"]
     code, _, err = run_cli([*argv, "--out", str(tmp_path / "b")], capsys)
