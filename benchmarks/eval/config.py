@@ -171,6 +171,8 @@ RULE_STUDY_SCENARIOS = ("hetero-pair-v2", "homo-pair-v2", "team4-v2")
 #: The weighted rule's parameter grid: sharpness k of the softmax, and the occupied share of the vote.
 RULE_SHARPNESS_GRID = (5.0, 10.0, 20.0, 40.0)
 RULE_SHARE_GRID = (0.05, 0.15, 0.3, 0.5)
+#: prune's thresholds: the quality under which it drops a map's cells (``reject_below``).
+RULE_PRUNE_GRID = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35)
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,9 @@ by the benchmark's masked ψ beside two references that know the truth:
   that can also tell a wrong reading when there is nothing to compare it with.
 
 The weighted vote is also run over a grid of its two parameters, with the
-network's quality and with the true one (``oracle``), so that its defaults
-can be tuned here rather than on the benchmark's seeds.
+network's quality and with the true one (``oracle``), and ``prune`` over a
+range of thresholds, so that their defaults can be tuned here rather than on
+the benchmark's seeds.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 from benchmarks.bench.executors import run_all
 from benchmarks.bench.scenarios import TrialSpec, expand, get_preset
 from benchmarks.bench.trial import simulate
-from benchmarks.eval.config import RULE_SHARE_GRID, RULE_SHARPNESS_GRID, RuleStudyConfig
+from benchmarks.eval.config import RULE_PRUNE_GRID, RULE_SHARE_GRID, RULE_SHARPNESS_GRID, RuleStudyConfig
 from mapping import OccupancyGrid, atomic_write_bytes, check_writable_dir
 from merge import METHODS, RuleParams, get_rule, merge_maps, region_qualities
 from merge.rules import DEFAULT_PARAMS
@@ -38,6 +39,8 @@ from quality.metrics import picture_distance
 REFERENCES = ("choice", "drop")
 #: The weighted vote's parameter grid, each point run with the network's and with the true quality.
 GRID = tuple(RuleParams(sharpness=k, occupied_share=s) for k in RULE_SHARPNESS_GRID for s in RULE_SHARE_GRID)
+#: prune at each of its thresholds, the other parameters at their defaults.
+PRUNE_GRID = tuple(RuleParams(reject_below=t) for t in RULE_PRUNE_GRID)
 
 
 def _classes(logodds: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -81,6 +84,16 @@ def _grid_key(source: str, params: RuleParams) -> str:
     return f"{source}/k={params.sharpness:g}/share={params.occupied_share:g}"
 
 
+def _prune_key(params: RuleParams) -> str:
+    return f"prune/below={params.reject_below:g}"
+
+
+def _best(grid: dict[str, dict[str, float]], prefix: str) -> str:
+    """The point under ``prefix`` with the largest mean gain over the scenarios (ties: the larger key)."""
+    points = [k for k in grid if k.startswith(prefix)]
+    return max(points, key=lambda k: (float(np.mean(list(grid[k].values()))), k))
+
+
 def run_trial(spec: TrialSpec) -> dict:
     """One trial's masked ψ (cells) for every rule, reference and grid point."""
     sim = simulate(spec)
@@ -111,6 +124,8 @@ def run_trial(spec: TrialSpec) -> dict:
     for params in GRID:
         for method, source in (("weighted", "estimated"), ("oracle", "true")):
             row["psi"][_grid_key(source, params)] = psi(merged(method, params))
+    for params in PRUNE_GRID:
+        row["psi"][_prune_key(params)] = psi(merged("prune", params))
     return row
 
 
@@ -139,16 +154,15 @@ def summarise(rows: list[dict], scenarios: tuple[str, ...]) -> dict:
         }
         for s, rs in per.items()
     }
-    grid = {
-        _grid_key(source, p): {s: gain(rs, _grid_key(source, p))[0] for s, rs in per.items()}
-        for source in ("estimated", "true")
-        for p in GRID
+    keys = [_grid_key(source, p) for source in ("estimated", "true") for p in GRID]
+    keys += [_prune_key(p) for p in PRUNE_GRID]
+    grid = {key: {s: gain(rs, key)[0] for s, rs in per.items()} for key in keys}
+    return {
+        "scenarios": table,
+        "grid": grid,
+        "best_weighted": _best(grid, "estimated/"),
+        "best_prune": _best(grid, "prune/"),
     }
-    best = max(
-        (k for k in grid if k.startswith("estimated/")),
-        key=lambda k: (float(np.mean(list(grid[k].values()))), k),
-    )
-    return {"scenarios": table, "grid": grid, "best_weighted": best}
 
 
 def run(config: RuleStudyConfig, out_dir: Path, *, progress: Callable[[], None] | None = None) -> dict:
@@ -203,13 +217,14 @@ def markdown(summary: dict) -> str:
     scenarios = list(summary["scenarios"])
     lines += [
         "",
-        "## The weighted vote's parameters (gain over max)",
+        "## The weighted vote's parameters and prune's threshold (gain over max)",
         "",
         f"Defaults: k = {summary['defaults']['sharpness']:g}, "
         f"share = {summary['defaults']['occupied_share']:g}. "
-        f"Best mean gain with the network's quality: `{summary['best_weighted']}`.",
+        f"Best mean gain with the network's quality: `{summary['best_weighted']}`; "
+        f"prune at its default {summary['defaults']['reject_below']:g}, best: `{summary['best_prune']}`.",
         "",
-        "| quality / k / occupied share | " + " | ".join(scenarios) + " |",
+        "| quality / k / occupied share, or prune / threshold | " + " | ".join(scenarios) + " |",
         "|---|" + "---:|" * len(scenarios),
     ]
     for key, gains in summary["grid"].items():

@@ -66,9 +66,10 @@ def test_the_report_is_written_and_reproduces(tmp_path, capsys):
     report = json.loads((tmp_path / "a" / "rule_study.json").read_text())
     assert report["command"] == " ".join(["gridmerge", *argv[:-2]])
     (row,) = [r for r in report["rows"] if r["world"] == "office-v1"]
-    assert len(row["psi"]) == len(METHODS) + 2 + 2 * len(rules.GRID)
+    assert len(row["psi"]) == len(METHODS) + 2 + 2 * len(rules.GRID) + len(rules.PRUNE_GRID)
     assert row["psi"]["oracle"] == row["psi"]["true/k=10/share=0.15"]  # the grid's defaults are the rule's
-    assert report["best_weighted"] in report["grid"]
+    assert row["psi"]["prune"] == row["psi"]["prune/below=0.2"]
+    assert report["best_weighted"] in report["grid"] and report["best_prune"].startswith("prune/")
     code, _, err = run_cli([*argv, "--out", str(tmp_path / "b")], capsys)
     assert code == 0, err
     first, again = ((tmp_path / d / "rule_study.json").read_bytes() for d in "ab")
