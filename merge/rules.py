@@ -73,8 +73,8 @@ class RuleParams:
     from turned views (``quality.score``), which run lower: on ``--noise
     0.1,0.9`` office pairs of seeds 6-16, mean masked psi 8.60 cells at 0.2
     against 8.65 at 0.5 (weighted 8.55, max 8.94). For ``prune``, 0.2 also gave
-    the largest summed gain over ``max`` of 0.1-0.35 on two sets of the quick
-    benchmark's scenarios replayed on training-side seeds (docs/merge.md).
+    the largest summed gain over ``max`` of 0.1-0.35 in ``gridmerge eval rules
+    --seed 1`` and ``--seed 3`` (training-side seeds; docs/merge.md).
     """
 
     sharpness: float = 10.0
