@@ -180,8 +180,8 @@ def rule_report(
     judges every rule by its masked ψ, beside two references that know the
     truth: `choice` (the right reading wherever several maps know a cell) and
     `drop` (also every wrong reading made unknown). Also runs the weighted vote
-    over a grid of its parameters, to tune them here and never on the
-    benchmark's seeds. Writes OUT/rule_study.md and .json.
+    over a grid of its parameters and prune over its thresholds, to tune them
+    here and never on the benchmark's seeds. Writes OUT/rule_study.md and .json.
     """
     from benchmarks.eval.rules import markdown, run, specs
 
