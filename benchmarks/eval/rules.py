@@ -145,15 +145,16 @@ def gain(rows: list[dict], name: str) -> tuple[float, float | None]:
 
 def summarise(rows: list[dict], scenarios: tuple[str, ...]) -> dict:
     per = {s: [r for r in rows if r["scenario"] == s] for s in scenarios}
-    table = {
-        s: {
+    names = (*METHODS, *REFERENCES)
+    table = {}
+    for s, rs in per.items():
+        gains = {m: gain(rs, m) for m in names}
+        table[s] = {
             "trials": len(rs),
-            "mean_psi": {m: float(np.mean([r["psi"][m] for r in rs])) for m in (*METHODS, *REFERENCES)},
-            "gain_vs_max": {m: gain(rs, m)[0] for m in (*METHODS, *REFERENCES)},
-            "gain_se": {m: gain(rs, m)[1] for m in (*METHODS, *REFERENCES)},
+            "mean_psi": {m: float(np.mean([r["psi"][m] for r in rs])) for m in names},
+            "gain_vs_max": {m: g for m, (g, _) in gains.items()},
+            "gain_se": {m: se for m, (_, se) in gains.items()},
         }
-        for s, rs in per.items()
-    }
     keys = [_grid_key(source, p) for source in ("estimated", "true") for p in GRID]
     keys += [_prune_key(p) for p in PRUNE_GRID]
     grid = {key: {s: gain(rs, key)[0] for s, rs in per.items()} for key in keys}
