@@ -105,9 +105,8 @@ def resample_onto(
     downsampled class-aware (see :func:`downsample`), so thin walls survive.
     With ``supersample`` = s > 1 (nearest only), every target cell instead reads
     s x s points spread evenly over it and combines them class-aware, as
-    :func:`downsample` does (occupied if any point is, free if at least half
-    are, else unknown): a turn made so breaks walls into fewer, finer steps
-    than one nearest sample per cell.
+    :func:`downsample` does (see :func:`supersampled_classes`): a turn made so
+    breaks walls into fewer, finer steps than one nearest sample per cell.
 
     >>> g = OccupancyGrid.from_trinary(np.array([[100, 0], [0, 0]]), 1.0)
     >>> moved = resample_onto(g, GridSpec((2, 3), 1.0), Pose2(1.0, 0.0, 0.0))
@@ -123,24 +122,43 @@ def resample_onto(
             src = downsample(src, target.resolution_m)
         out = warp_values(src.logodds, src.spec, target, src_to_target, interpolation=interpolation)
         return OccupancyGrid(out, target.resolution_m, target.origin)
-    occupied = np.zeros(target.shape, np.int32)  # samples per cell, up to supersample**2
-    free = np.zeros(target.shape, np.int32)
-    # Nearest sampling copies cells, so the classes can be warped instead of the log-odds:
-    # one byte per cell (0 unknown, also outside the map; 1 free; 2 occupied).
-    classes = src.free.astype(np.uint8) + 2 * src.occupied.astype(np.uint8)
+    classes = supersampled_classes(src, target, src_to_target, supersample)
+    return OccupancyGrid(CLASS_LOGODDS[classes], target.resolution_m, target.origin)
+
+
+#: Cell classes of :func:`supersampled_classes`, and the log-odds of each (unknown, free, occupied).
+UNKNOWN_CLASS, FREE_CLASS, OCCUPIED_CLASS = 0, 1, 2
+CLASS_LOGODDS = np.array([0.0, -LOGODDS_LIMIT, LOGODDS_LIMIT], np.float32)
+
+
+def supersampled_classes(
+    src: OccupancyGrid, target: GridSpec, src_to_target: Pose2, supersample: int
+) -> np.ndarray:
+    """``src`` on ``target`` from ``supersample`` x ``supersample`` nearest samples per cell, as classes.
+
+    A uint8 ``target.shape`` array of :data:`UNKNOWN_CLASS`, :data:`FREE_CLASS`
+    and :data:`OCCUPIED_CLASS`: occupied if any sample is, free if at least
+    half are, else unknown (also outside ``src``). Nearest sampling copies
+    cells, so class weights are warped instead of the log-odds.
+    """
+    n = supersample * supersample
+    if n > 255:
+        raise ValueError(f"supersample must be <= 15, got {supersample}")
+    # Each sample adds 1 if free and n + 1 if occupied, so one uint16 sum holds both counts:
+    # one warp and one addition per sample.
+    weight = src.free.view(np.uint8).astype(np.uint16) + src.occupied.view(np.uint8) * np.uint16(n + 1)
+    total = np.zeros(target.shape, np.uint16)
     res, (ox, oy, yaw) = target.resolution_m, target.origin
     c, s = math.cos(yaw), math.sin(yaw)
     for i in range(supersample):
         for j in range(supersample):
             du, dv = ((j + 0.5) / supersample - 0.5) * res, ((i + 0.5) / supersample - 0.5) * res
             shifted = GridSpec(target.shape, res, Pose2(ox + c * du - s * dv, oy + s * du + c * dv, yaw))
-            sample = warp_values(classes, src.spec, shifted, src_to_target)
-            occupied += sample == 2
-            free += sample == 1
-    out = np.zeros(target.shape, np.float32)
-    out[2 * free >= supersample**2] = -LOGODDS_LIMIT
-    out[occupied > 0] = LOGODDS_LIMIT
-    return OccupancyGrid(out, res, target.origin)
+            total += warp_values(weight, src.spec, shifted, src_to_target)
+    out = np.zeros(target.shape, np.uint8)
+    out[total >= (n + 1) // 2] = FREE_CLASS  # at least half the samples free (none occupied, yet)
+    out[total > n] = OCCUPIED_CLASS  # any sample occupied
+    return out
 
 
 def turn_about_centre(

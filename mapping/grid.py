@@ -222,7 +222,12 @@ class OccupancyGrid:
     @property
     def prob(self) -> np.ndarray:
         """Occupancy probability: 0 free, 1 occupied, 0.5 unknown (the CNN input)."""
-        return (1.0 / (1.0 + np.exp(-self.logodds.astype(np.float64)))).astype(np.float32)
+        x = self.logodds.astype(np.float64)  # 1 / (1 + exp(-l)) in place: the same values, fewer copies
+        np.negative(x, out=x)
+        np.exp(x, out=x)
+        x += 1.0
+        np.divide(1.0, x, out=x)
+        return x.astype(np.float32)
 
     @property
     def occupied(self) -> np.ndarray:

@@ -89,10 +89,33 @@ def qualifying_windows(grid: OccupancyGrid, filt: FragmentFilter = FragmentFilte
     >>> qualifying_windows(g).sum(), qualifying_windows(g).shape
     (np.int64(9), (3, 3))
     """
-    area = float(filt.size * filt.size)
+    return qualifying_masks(grid.known, grid.occupied, filt)
+
+
+def qualifying_masks(
+    known: np.ndarray, occupied: np.ndarray, filt: FragmentFilter = FragmentFilter(), *, step: int = 1
+) -> np.ndarray:
+    """:func:`qualifying_windows` from a map's boolean known and occupied masks.
+
+    With ``step`` > 1, only the windows on the stride-``step`` lattice:
+    ``qualifying_masks(known, occupied)[::step, ::step]``, from the same
+    integral images but ``step**2`` times fewer sums (what a dense pass needs).
+    """
+    size = filt.size
+    h, w = known.shape
+    if h < size or w < size:
+        return np.zeros(((max(h - size, -1)) // step + 1, (max(w - size, -1)) // step + 1), bool)
+    area = float(size * size)
+    ok = None
     # Counts against rate x area; a small tolerance keeps a window exactly at a threshold in.
-    known = box_sums(grid.known, filt.size) >= (filt.min_known_rate - 1e-9) * area
-    return known & (box_sums(grid.occupied, filt.size) >= (filt.min_occupied_rate - 1e-9) * area)
+    for mask, rate in ((known, filt.min_known_rate), (occupied, filt.min_occupied_rate)):
+        s = cv2.integral(mask.view(np.uint8), sdepth=cv2.CV_32S)  # s[r, c] = sum of mask[:r, :c]
+        ends, starts = slice(size, None, step), slice(0, h - size + 1, step)
+        cols_end, cols_start = slice(size, None, step), slice(0, w - size + 1, step)
+        sums = s[ends, cols_end] - s[starts, cols_end] - s[ends, cols_start] + s[starts, cols_start]
+        passed = sums >= (rate - 1e-9) * area
+        ok = passed if ok is None else ok & passed
+    return ok
 
 
 def lattice_positions(qualifying: np.ndarray, step: int = EVAL_STEP) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""QualityNet checkpoints: saving, safe loading, and the shipped default model.
+"""Quality network checkpoints: saving, safe loading, and the shipped models.
 
 A checkpoint is a plain ``dict`` saved with ``torch.save``: the weights, the
 architecture description (:data:`quality.net.ARCHITECTURE`), the model
@@ -28,9 +28,10 @@ if TYPE_CHECKING:
 
 #: The model that ships with the package (``score`` uses it when given none).
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "models" / "default.pt"
-#: Shipped models by id (``load_model("seed-v0")``, ``--model seed-v0``): the seed's QualityNet
-#: trained by ``scripts/train_default_model.sh``.
-SHIPPED_MODELS = {"seed-v0": DEFAULT_MODEL_PATH}
+#: Shipped models by id (``load_model("seed-v0")``, ``--model quality-v1``), both trained by
+#: ``scripts/train_default_model.sh`` on the same data: the seed's QualityNet (the default) and
+#: its p4 form :class:`~quality.net.QualityNetP4`, which judges each turned view once (see quality.score).
+SHIPPED_MODELS = {"seed-v0": DEFAULT_MODEL_PATH, "quality-v1": DEFAULT_MODEL_PATH.with_name("quality-v1.pt")}
 #: Identifies gridmerge QualityNet checkpoints among other torch files.
 CHECKPOINT_FORMAT = "gridmerge-qualitynet"
 CHECKPOINT_VERSION = 1
@@ -42,7 +43,7 @@ class ModelError(GridmergeError):
 
 @dataclass
 class QualityModel:
-    """A trained QualityNet (in eval mode) and what its checkpoint records about it."""
+    """A trained quality network (QualityNet or QualityNetP4, in eval mode) and what its checkpoint says."""
 
     net: QualityNet
     resolution_m: float = MODEL_RESOLUTION_M
@@ -52,12 +53,10 @@ class QualityModel:
 
 def checkpoint_dict(net: QualityNet, *, resolution_m: float = MODEL_RESOLUTION_M, **meta) -> dict:
     """The checkpoint of ``net``: weights, architecture, resolution and the ``meta`` fields given."""
-    from quality.net import ARCHITECTURE
-
     return {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
-        "architecture": dict(ARCHITECTURE),
+        "architecture": dict(net.ARCHITECTURE),
         "resolution_m": float(resolution_m),
         "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
         **meta,
@@ -78,7 +77,7 @@ def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityM
     """Build a :class:`QualityModel` from a loaded checkpoint dict, checking what it claims."""
     import torch
 
-    from quality.net import ARCHITECTURE, QualityNet
+    from quality.net import NETS
 
     where = {"path": path}
 
@@ -95,8 +94,14 @@ def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityM
     arch = ckpt.get("architecture")
     if not isinstance(arch, dict):
         raise ModelError(f"checkpoint has no architecture description, got {type(arch).__name__}", **where)
+    nets = {net_class.ARCHITECTURE["name"]: net_class for net_class in NETS.values()}
+    net_class = nets.get(arch.get("name"))
+    if net_class is None:
+        known = ", ".join(nets)
+        raise ModelError(f"checkpoint architecture {quote(arch.get('name'))} is none of {known}", **where)
+    want = net_class.ARCHITECTURE
     # Compared by repr: the values may be tensors, whose == is no bool.
-    diff = sorted(quote(k) for k in {*ARCHITECTURE, *arch} if repr(arch.get(k)) != repr(ARCHITECTURE.get(k)))
+    diff = sorted(quote(k) for k in {*want, *arch} if repr(arch.get(k)) != repr(want.get(k)))
     if diff:
         raise ModelError(f"checkpoint is of another architecture (differs in {', '.join(diff)})", **where)
     resolution_m = ckpt.get("resolution_m")
@@ -112,12 +117,12 @@ def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityM
             raise ModelError(f"checkpoint weight {quote(k)} must be a float tensor, got {got}", **where)
         if not v.isfinite().all():
             raise ModelError(f"checkpoint weight {quote(k)} holds non-finite values", **where)
-    net = QualityNet()
+    net = net_class()
     try:
         net.load_state_dict(weights, strict=True)
     except (RuntimeError, TypeError, AttributeError) as exc:
         first = str(exc).strip().splitlines()[0]
-        raise ModelError(f"checkpoint weights do not fit QualityNet: {first}", **where) from None
+        raise ModelError(f"checkpoint weights do not fit {arch['name']}: {first}", **where) from None
     net.eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("state_dict", "format", "version")}
     return QualityModel(net, resolution_m, meta, path)

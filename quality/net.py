@@ -29,6 +29,9 @@ from torch import nn
 
 from quality.fragments import EVAL_STEP, FRAGMENT_CELLS, RECEPTIVE_CELLS, TILE_OUTPUTS, VIEW_OFFSET
 
+#: A dense form's plain weights and biases: three convolutions, then the two FC layers as 1 x 1 ones.
+DenseWeights = list[tuple[torch.Tensor, torch.Tensor]]
+
 #: What a checkpoint must declare to be loaded into :class:`QualityNet`.
 ARCHITECTURE = {
     "name": "QualityNet",
@@ -49,7 +52,9 @@ ARCHITECTURE = {
 def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
     """PyTorch's default initialisation of ``module``'s convolutions and linear layers, from ``generator``."""
     for layer in module.modules():
-        if isinstance(layer, nn.Conv2d | nn.Linear):
+        if isinstance(layer, P4Conv):
+            layer.reset_parameters(generator)
+        elif isinstance(layer, nn.Conv2d | nn.Linear):
             nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
             bound = 1.0 / math.sqrt(layer.weight[0].numel())
             nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
@@ -81,6 +86,10 @@ class QualityNet(nn.Module):
     >>> sum(p.numel() for p in net.parameters())
     7640
     """
+
+    ARCHITECTURE = ARCHITECTURE
+    orientations = 1
+    quarter_turn_invariant = False
 
     def __init__(self, generator: torch.Generator | None = None) -> None:
         super().__init__()
@@ -114,34 +123,170 @@ class QualityNet(nn.Module):
         o, n = VIEW_OFFSET, RECEPTIVE_CELLS
         f = self.features(x[..., o : o + n, o : o + n]).flatten(1)  # (N, 32, 1, 1) -> (N, 32)
         h = torch.relu(self.fc(f))
-        if self.training and generator is not None:
-            keep = torch.rand(h.shape, generator=generator, device=h.device) >= self.dropout.p
-            h = h * keep / (1.0 - self.dropout.p)
-        else:
-            h = self.dropout(h)
-        return self.out(h)
+        return self.out(_dropout(h, self.dropout, self.training, generator))
+
+    def dense_weights(self) -> DenseWeights:
+        """The weights of the dense form: the three convolutions, then the FC layers as 1 x 1 convolutions."""
+        convs = [(c.weight, c.bias) for c in self.features[0::3]]
+        return convs + [(fc.weight[:, :, None, None], fc.bias) for fc in (self.fc, self.out)]
 
     def dense_logits(self, x: torch.Tensor) -> torch.Tensor:
         """Logits ``(N, 2, h, w)`` of the trunk slid over maps ``(N, 1, H, W)`` at stride 8.
 
         Output (i, j) depends on cells ``8 i .. 8 i + 25`` (rows) and
         ``8 j .. 8 j + 25`` (columns); :func:`dense_good_prob` aligns that view
-        with the fragments. The FC layers act as 1 x 1 convolutions (dropout is
-        the identity in eval mode, where this is used).
+        with the fragments. Dropout is the identity in eval mode, where this is used.
         """
-        c1, c2, c3 = self.features[0::3]
-        # Max-pool before ReLU: the same values (ReLU is monotone). The first block's
-        # convolution and 2 x 2 pool are fused (see _conv_pool_2): its full-resolution
-        # 8-channel output made the pass memory-bound. The second block runs channels-last,
-        # where CPU convolutions and pools of 8-16 channels are faster.
-        f = torch.relu_(_conv_pool_2(x, c1)).contiguous(memory_format=torch.channels_last)
-        f = torch.relu_(nn.functional.max_pool2d(c2(f), 2))
-        f = torch.relu_(_max_pool_3_2(c3(f)))  # (N, 32, h, w)
-        hidden = torch.relu(nn.functional.conv2d(f, self.fc.weight[:, :, None, None], self.fc.bias))
-        return nn.functional.conv2d(hidden, self.out.weight[:, :, None, None], self.out.bias)  # (N, 2, h, w)
+        return _dense_logits(x, self.dense_weights(), self.orientations)
 
 
-def _conv_pool_2(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
+#: Orientations of :class:`QualityNetP4`'s feature maps: the four quarter turns.
+ORIENTATIONS = 4
+
+#: What a checkpoint must declare to be loaded into :class:`QualityNetP4` (shipped as ``quality-v1``).
+ARCHITECTURE_P4 = {
+    "name": "QualityNetP4",
+    "version": 1,
+    "fragment_cells": FRAGMENT_CELLS,
+    "conv_filters": [2, 4, 8],
+    "orientations": ORIENTATIONS,
+    "conv_kernel": 3,
+    "pools": [2, 2, 3],
+    "pool_stride": 2,
+    "padding": "valid",
+    "fc_units": 24,
+    "dropout": 0.4,
+    "classes": ["poor", "good"],
+    "input": "2p-1",
+}
+
+
+class P4Conv(nn.Module):
+    """A p4 group convolution (Cohen and Welling, 2016): ``in_ch`` x 4 orientation channels to ``out_ch`` x 4.
+
+    One base filter bank is stored; orientation r's filters are the base
+    ones turned by r quarter turns, with their input orientations shifted
+    by r. So turning the input by a quarter turn turns every output map and
+    shifts its orientations by one, and a maximum over the orientations is
+    unchanged by it. ``lifting`` takes a plain one-orientation input (the
+    map). Channel ``4 c + r`` is channel c at orientation r.
+    """
+
+    def __init__(self, in_ch: int, out_ch: int, kernel: int, *, lifting: bool = False) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(out_ch, in_ch, 1 if lifting else ORIENTATIONS, kernel, kernel))
+        self.bias = nn.Parameter(torch.empty(out_ch))
+
+    def reset_parameters(self, generator: torch.Generator) -> None:
+        """Uniform in +-1/sqrt(fan-in), as PyTorch initialises a plain convolution (weights and bias)."""
+        bound = 1.0 / math.sqrt(self.weight[0].numel())
+        for p in (self.weight, self.bias):
+            nn.init.uniform_(p, -bound, bound, generator=generator)
+
+    def expanded(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The plain ``conv2d`` weight ``(4 out_ch, in_ch x orientations, k, k)`` and bias."""
+        w = self.weight
+        turned = [torch.rot90(torch.roll(w, r, dims=2), r, dims=(3, 4)) for r in range(ORIENTATIONS)]
+        out_ch, in_ch, orient, k, _ = w.shape
+        weight = torch.stack(turned, dim=1).reshape(out_ch * ORIENTATIONS, in_ch * orient, k, k)
+        return weight, self.bias.repeat_interleave(ORIENTATIONS)
+
+
+class QualityNetP4(nn.Module):
+    """``quality-v1``: QualityNet's blocks as p4 group convolutions, so that a quarter turn changes nothing.
+
+    The same three conv/ReLU/max-pool blocks, strides and 26-cell view as
+    :class:`QualityNet`, with 2, 4 and 8 filters in each of 4 orientations:
+    the plain layers it expands to have the seed's 8, 16 and 32 channels, so
+    a dense pass costs what the seed's does. The FC layer is a p4 layer too
+    (24 units per orientation); the maximum over the orientations, then
+    dropout and the 2 outputs follow. The output is invariant to quarter
+    turns of a fragment (to float rounding; tested), so the scorer judges
+    each turned view once instead of in its four quarter turns
+    (:func:`quality.score.score`).
+
+    >>> net = QualityNetP4(torch.Generator().manual_seed(0))
+    >>> x = torch.randn(3, 1, 32, 32, generator=torch.Generator().manual_seed(1))
+    >>> bool(torch.allclose(net.eval()(x), net(torch.rot90(x, 1, dims=(2, 3))), atol=1e-5))
+    True
+    """
+
+    ARCHITECTURE = ARCHITECTURE_P4
+    orientations = ORIENTATIONS
+    quarter_turn_invariant = True
+
+    def __init__(self, generator: torch.Generator | None = None) -> None:
+        super().__init__()
+        f1, f2, f3 = ARCHITECTURE_P4["conv_filters"]
+        units = ARCHITECTURE_P4["fc_units"]
+        self.convs = nn.ModuleList([P4Conv(1, f1, 3, lifting=True), P4Conv(f1, f2, 3), P4Conv(f2, f3, 3)])
+        self.fc = P4Conv(f3, units, 1)
+        self.dropout = nn.Dropout(ARCHITECTURE_P4["dropout"])
+        self.out = nn.Linear(units, 2)
+        if generator is not None:
+            self.reset_parameters(generator)
+
+    def reset_parameters(self, generator: torch.Generator) -> None:
+        init_parameters(self, generator)
+
+    def forward(self, x: torch.Tensor, *, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Logits ``(N, 2)`` for fragments ``(N, 1, 32, 32)``, as :meth:`QualityNet.forward`."""
+        o, n = VIEW_OFFSET, RECEPTIVE_CELLS
+        f = x[..., o : o + n, o : o + n]
+        for conv, pool in zip(self.convs, (2, 2, 3), strict=True):
+            weight, bias = conv.expanded()
+            f = nn.functional.max_pool2d(torch.relu(nn.functional.conv2d(f, weight, bias)), pool, 2)
+        weight, bias = self.fc.expanded()
+        h = torch.relu(nn.functional.conv2d(f, weight, bias)).flatten(1)  # (N, 4 units)
+        h = h.view(len(h), -1, ORIENTATIONS).amax(2)  # (N, units): the maximum over orientations
+        return self.out(_dropout(h, self.dropout, self.training, generator))
+
+    def dense_weights(self) -> DenseWeights:
+        """The plain weights of the dense form (see :meth:`QualityNet.dense_weights`), expanded once."""
+        out = (self.out.weight[:, :, None, None], self.out.bias)
+        return [conv.expanded() for conv in self.convs] + [self.fc.expanded(), out]
+
+    def dense_logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits ``(N, 2, h, w)`` slid over maps at stride 8, as :meth:`QualityNet.dense_logits`."""
+        return _dense_logits(x, self.dense_weights(), self.orientations)
+
+
+#: The architectures by model id: ``seed-v0`` is the seed's QualityNet, ``quality-v1`` its p4 form.
+NETS: dict[str, type[QualityNet] | type[QualityNetP4]] = {"seed-v0": QualityNet, "quality-v1": QualityNetP4}
+
+
+def _dropout(h: torch.Tensor, layer: nn.Dropout, training: bool, generator: torch.Generator | None):
+    """``layer(h)``, with its mask drawn from ``generator`` when one is given in training."""
+    if training and generator is not None:
+        keep = torch.rand(h.shape, generator=generator, device=h.device) >= layer.p
+        return h * keep / (1.0 - layer.p)
+    return layer(h)
+
+
+def _dense_logits(x: torch.Tensor, weights: DenseWeights, orientations: int) -> torch.Tensor:
+    """Logits ``(N, 2, h, w)`` of a network's dense form over maps ``(N, 1, H, W)``.
+
+    ``weights``: the three convolutions' and the two FC layers' (as 1 x 1
+    convolutions) plain weights and biases. The hidden FC units are maximised
+    over ``orientations`` consecutive channels (1: none, as in the seed).
+    Max-pool before ReLU: the same values (ReLU is monotone). The first
+    block's convolution and 2 x 2 pool are fused (see :func:`_conv_pool_2`):
+    its full-resolution output made the pass memory-bound. The second block
+    runs channels-last, where CPU convolutions and pools of 8-16 channels are
+    faster.
+    """
+    (w1, b1), (w2, b2), (w3, b3), (w_fc, b_fc), (w_out, b_out) = weights
+    f = torch.relu_(_conv_pool_2(x, w1, b1)).contiguous(memory_format=torch.channels_last)
+    f = torch.relu_(nn.functional.max_pool2d(nn.functional.conv2d(f, w2, b2), 2))
+    f = torch.relu_(_max_pool_3_2(nn.functional.conv2d(f, w3, b3)))
+    hidden = torch.relu_(nn.functional.conv2d(f, w_fc, b_fc))
+    if orientations > 1:
+        n, _, h, w = hidden.shape
+        hidden = hidden.view(n, -1, orientations, h, w).amax(2)
+    return nn.functional.conv2d(hidden, w_out, b_out)
+
+
+def _conv_pool_2(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
     """``max_pool2d(conv(x), 2)`` as the maximum of the convolution's four stride-2 phases.
 
     Each phase is the convolution at stride 2 from offset (a, b) in {0, 1}^2, so
@@ -152,7 +297,7 @@ def _conv_pool_2(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
     out = None
     for a in (0, 1):
         for b in (0, 1):
-            phase = nn.functional.conv2d(x[..., a:, b:], conv.weight, conv.bias, stride=2)
+            phase = nn.functional.conv2d(x[..., a:, b:], weight, bias, stride=2)
             phase = phase[..., :rows, :cols]
             out = phase if out is None else torch.maximum(out, phase)
     return out
@@ -208,13 +353,14 @@ def dense_good_prob(
         raise ValueError(f"needed has shape {needed.shape}, the lattice {(rows, cols)}")
     out = np.zeros((rows, cols), np.float32)
     span = EVAL_STEP * (tile_outputs - 1) + RECEPTIVE_CELLS
+    weights = [(w.to(device), b.to(device)) for w, b in net.dense_weights()]  # expanded once, not per tile
     for i0 in range(0, rows, tile_outputs):
         for j0 in range(0, cols, tile_outputs):
             if needed is not None and not needed[i0 : i0 + tile_outputs, j0 : j0 + tile_outputs].any():
                 continue
             r, c = i0 * EVAL_STEP + VIEW_OFFSET, j0 * EVAL_STEP + VIEW_OFFSET
             tile = encode(prob[r : r + span, c : c + span])[None, None].to(device)  # (1, 1, th, tw)
-            p = torch.softmax(net.dense_logits(tile), dim=1)[0, 1]  # (th', tw')
+            p = torch.softmax(_dense_logits(tile, weights, net.orientations), dim=1)[0, 1]  # (th', tw')
             # The last tile may hold one more view than there are whole fragments: drop it.
             n_i, n_j = min(p.shape[0], rows - i0), min(p.shape[1], cols - j0)
             out[i0 : i0 + n_i, j0 : j0 + n_j] = p[:n_i, :n_j].cpu().numpy()

@@ -27,18 +27,17 @@ from mapping import (
     OutputError,
     Pose2,
     atomic_write_bytes,
-    resample_onto,
     turn_about_centre,
     warp_values,
 )
+from mapping.geometry import CLASS_LOGODDS, OCCUPIED_CLASS, UNKNOWN_CLASS, supersampled_classes
 from quality.fragments import (
     EVAL_STEP,
     FRAGMENT_CELLS,
     MODEL_RESOLUTION_M,
     TILE_OUTPUTS,
-    lattice_positions,
     mean_or_nan,
-    qualifying_windows,
+    qualifying_masks,
     region_on_grid,
     region_sums,
     to_model_resolution,
@@ -100,47 +99,53 @@ def _as_model(model: QualityModel | str | Path | None) -> QualityModel:
 
 def turned_view(
     grid: OccupancyGrid, yaw_rad: float, resolution_m: float = MODEL_RESOLUTION_M
-) -> tuple[OccupancyGrid, Pose2]:
+) -> tuple[np.ndarray, GridSpec, Pose2]:
     """``grid`` turned by ``yaw_rad`` about its centre, at ``resolution_m``, as the scorer views it.
 
     The view's canvas is centred on the map's centre, its sides a multiple of
     :data:`EVAL_STEP` (so the views of a quarter-turned map are the same
     views, turned, and their lattices line up). It samples the map at half
     the map's own spacing, at least 2 x 2 points per view cell, combined
-    class-aware (``resample_onto(..., supersample=)``): the turn then breaks a
-    wall into fine steps, not into the coarse staircase one nearest sample
-    per cell makes. Returns the view and the pose of the map's frame in the
-    view's.
+    class-aware (:func:`~mapping.geometry.supersampled_classes`): the turn
+    then breaks a wall into fine steps, not into the coarse staircase one
+    nearest sample per cell makes. Returns the view's cell classes, its
+    canvas, and the pose of the map's frame in the view's.
     """
     canvas, pose = turn_about_centre(grid.spec, yaw_rad, resolution_m=resolution_m, cells_multiple=EVAL_STEP)
     supersample = max(2, round(2.0 * resolution_m / grid.resolution_m))
-    return resample_onto(grid, canvas, pose, supersample=supersample), pose
+    return supersampled_classes(grid, canvas, pose, supersample), canvas, pose
+
+
+#: P(occupied) of each class of a view, as ``OccupancyGrid.prob`` gives it for that class's log-odds.
+_CLASS_PROB = OccupancyGrid(CLASS_LOGODDS[None, :], 1.0).prob[0]
 
 
 def lattice_good(
     model: QualityModel, grid: OccupancyGrid, *, tile_outputs: int = TILE_OUTPUTS
 ) -> tuple[np.ndarray, np.ndarray]:
     """The qualifying stride-8 fragments of ``grid`` (first cells) and their P(good), from one dense pass."""
-    return _lattice_good(model, grid.prob, qualifying_windows(grid), tile_outputs)
+    needed = qualifying_masks(grid.known, grid.occupied, step=EVAL_STEP)
+    return _lattice_good(model, grid.prob, needed, tile_outputs)
 
 
 def _lattice_good(
-    model: QualityModel, prob: np.ndarray, windows: np.ndarray, tile_outputs: int
+    model: QualityModel, prob: np.ndarray, needed: np.ndarray, tile_outputs: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`lattice_good` from a map's probabilities and its qualifying windows.
+    """:func:`lattice_good` from a map's probabilities and which of its stride-8 windows qualify.
 
     Taking both as arrays lets the quarter turns of a view reuse them turned:
-    ``np.rot90`` of a map's qualifying windows are exactly the turned map's.
-    Only the tiles that hold a qualifying fragment are computed.
+    on a view whose sides are multiples of 8, ``np.rot90`` of the qualifying
+    lattice is exactly the turned view's. Only the tiles that hold a
+    qualifying fragment are computed.
     """
-    pos = lattice_positions(windows, EVAL_STEP)
+    rows, cols = np.nonzero(needed)
+    pos = np.stack([rows, cols], axis=1).astype(np.int64) * EVAL_STEP
     if not len(pos):
         return pos, np.zeros(0, np.float32)
     from quality.net import dense_good_prob  # torch: only once a map is judged
 
-    needed = windows[::EVAL_STEP, ::EVAL_STEP]
     dense = dense_good_prob(model.net, prob, tile_outputs=tile_outputs, needed=needed)
-    return pos, dense[pos[:, 0] // EVAL_STEP, pos[:, 1] // EVAL_STEP].astype(np.float32)
+    return pos, dense[rows, cols].astype(np.float32)
 
 
 def score(
@@ -158,14 +163,17 @@ def score(
     views of the map: turned about its centre by each of
     :data:`VIEW_TURNS_DEG`, then by each quarter turn, each view with its own
     stride-8 lattice. A view samples the map at half its cell spacing and
-    combines the samples class-aware (``resample_onto(..., supersample=)``),
+    combines the samples class-aware (``supersampled_classes``),
     so walls break into fine steps. None of the views is the map as given, so
     a map and a turned copy of it are judged through equally resampled views:
     QualityNet judges staircases harsher than straight walls, and while the
     map's own view was pooled, turning a real map by 17 to 120 degrees lowered
     its score by up to 0.12 (0.2 for a 0.1 m map). A quarter turn of the map
     permutes the views, so its score is the same and its region map turns with
-    it. ``fragments``, ``fragment_good`` and ``positions`` are the seed's: the
+    it. With a network invariant to quarter turns (``quality-v1``, see
+    :class:`~quality.net.QualityNetP4`) the four quarter turns of a view are
+    judged alike, so each view is judged once: 4 passes instead of 16, the
+    same score. ``fragments``, ``fragment_good`` and ``positions`` are the seed's: the
     qualifying fragments of the map as given, with the network's P(good) for
     each (what fragment accuracy is measured on).
 
@@ -179,8 +187,7 @@ def score(
     total, count = np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)
     pooled: list[np.ndarray] = []
     for deg in VIEW_TURNS_DEG:
-        view, pose = turned_view(grid, math.radians(deg), m.resolution_m)
-        canvas = view.spec
+        classes, canvas, pose = turned_view(grid, math.radians(deg), m.resolution_m)
         # Region sums per 8 x 8 block of the view (its sides are multiples of 8, so the blocks
         # of its quarter turns line up): 64 times less memory than per cell.
         blocks = GridSpec(
@@ -189,10 +196,13 @@ def score(
             canvas.origin,
         )
         view_total, view_count = np.zeros(blocks.shape), np.zeros(blocks.shape)
-        prob, windows = view.prob, qualifying_windows(view)
-        for k in range(4):  # the view's quarter turns
+        prob = _CLASS_PROB[classes]
+        needed = qualifying_masks(classes != UNKNOWN_CLASS, classes == OCCUPIED_CLASS, step=EVAL_STEP)
+        # The view's quarter turns. A network invariant to them (quality-v1) judges each the same,
+        # so one pass stands for all four: the score and the region map are the same means.
+        for k in range(1 if m.net.quarter_turn_invariant else 4):
             turned_prob = np.rot90(prob, k)
-            pos, good = _lattice_good(m, turned_prob, np.rot90(windows, k), tile_outputs)
+            pos, good = _lattice_good(m, turned_prob, np.rot90(needed, k), tile_outputs)
             turned_blocks = (turned_prob.shape[0] // EVAL_STEP, turned_prob.shape[1] // EVAL_STEP)
             t, c = region_sums(good, pos, turned_blocks, step=EVAL_STEP)
             view_total += np.rot90(t, -k)

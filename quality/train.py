@@ -31,6 +31,9 @@ if TYPE_CHECKING:
 # TrainConfig's defaults in ``gridmerge train --help`` without paying for it.
 
 DEVICES = ("auto", "cpu", "cuda")
+#: The architectures :func:`train` builds, by model id (:data:`quality.net.NETS`; kept here too so
+#: that ``gridmerge train --help`` lists them without importing torch).
+ARCHS = ("seed-v0", "quality-v1")
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     augment: bool = True
+    arch: str = "seed-v0"
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch"):
@@ -52,6 +56,8 @@ class TrainConfig:
             raise ConfigError(f"lr must be > 0, got lr={self.lr!r}")
         if self.device not in DEVICES:
             raise ConfigError(f"device must be one of {DEVICES}, got device={self.device!r}")
+        if self.arch not in ARCHS:
+            raise ConfigError(f"arch must be one of {ARCHS}, got arch={self.arch!r}")
 
 
 @dataclass
@@ -130,7 +136,7 @@ def train(
 ) -> TrainResult:
     """Train a network; returns the weights of the epoch with the lowest validation loss.
 
-    ``net`` is a QualityNet seeded from ``config.seed`` by default. Any other
+    ``net`` is the network of ``config.arch`` seeded from ``config.seed`` by default. Any other
     network takes ``(N, 1, 32, 32)`` inputs, returns ``(N, 2)`` logits (poor,
     good) and accepts ``generator=`` in its ``forward`` for its dropout, as
     :class:`~quality.net.QualityNet` does; the caller initialises it.
@@ -139,7 +145,7 @@ def train(
     import torch
     from torch import nn
 
-    from quality.net import QualityNet, encode
+    from quality.net import NETS, encode
 
     if len(train_set) == 0 or len(val_set) == 0:
         raise ConfigError(
@@ -148,7 +154,7 @@ def train(
     device = resolve_device(config.device)
     gen = torch.Generator().manual_seed(config.seed)
     dropout_gen = torch.Generator(device=device).manual_seed(config.seed + 1)
-    net = (QualityNet(generator=gen) if net is None else net).to(device)
+    net = (NETS[config.arch](generator=gen) if net is None else net).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     x_all = encode(train_set.x)[:, None].to(device)  # (N, 1, 32, 32)
     y_all = torch.from_numpy(train_set.y).to(device)

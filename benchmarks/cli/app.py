@@ -36,6 +36,12 @@ app = typer.Typer(
 err_console = Console(stderr=True)
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+#: ``--model``: a quality checkpoint or a shipped id (``quality.model.SHIPPED_MODELS``, not imported
+#: here so that ``--help`` stays fast).
+ModelOpt = Annotated[
+    Path | None,
+    typer.Option("--model", help="A checkpoint, or a shipped model id: seed-v0 (the default) or quality-v1."),
+]
 MaxCellsOpt = Annotated[
     int, typer.Option("--max-cells", min=1, help="Refuse maps with more cells than this.")
 ]

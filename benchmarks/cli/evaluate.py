@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
+from benchmarks.cli.app import JsonOpt, ModelOpt, app, emit_json, progress_bar
 from benchmarks.cli.slam import (
     DEFAULT_LOG_MAPPER,
     LOG_RANGE_MAX_M,
@@ -42,8 +42,13 @@ def quality_report(
     out: Annotated[Path, typer.Option("--out", help="Folder for the report and its figures.")] = Path(
         "gridmerge-results/quality_eval"
     ),
-    model: Annotated[
-        Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")
+    model: ModelOpt = None,
+    compare: Annotated[
+        Path | None,
+        typer.Option(
+            "--compare",
+            help="A second model (checkpoint or shipped id), judged on the same maps beside the first.",
+        ),
     ] = None,
     runs_per_level: Annotated[
         int, typer.Option("--runs-per-level", min=1, help="Held-out runs per world and noise level.")
@@ -58,7 +63,9 @@ def quality_report(
     Reports fragment accuracy against the auto-labels (overall, per noise level
     and per ψ_loc band), the Spearman correlation of the map score and of each
     no-reference baseline with ψ, and every real map's score and heatmap.
-    Writes OUT/report.md, OUT/report.json, OUT/score_vs_psi.png and OUT/heatmaps/.
+    With --compare, a second model judges the same maps and the report opens
+    with the two side by side. Writes OUT/report.md, OUT/report.json,
+    OUT/score_vs_psi.png and OUT/heatmaps/ (and OUT/heatmaps-compared/).
     """
     from benchmarks.eval.quality import held_out_count, markdown, run
 
@@ -66,8 +73,10 @@ def quality_report(
     command = f"gridmerge eval quality --runs-per-level {runs_per_level} --duration {duration:g}"
     if model is not None:
         command += f" --model {model}"
+    if compare is not None:
+        command += f" --compare {compare}"
     with progress_bar("held-out maps", held_out_count(runs_per_level)) as advance:
-        summary = run(config, out, model_path=model, command=command, progress=advance)
+        summary = run(config, out, model_path=model, compare_path=compare, command=command, progress=advance)
     if json_out:
         emit_json({k: v for k, v in summary.items() if k != "held_out"})
         return

@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from benchmarks.cli.app import JsonOpt, MaxCellsOpt, ResolutionOpt, app, emit_json, load_user_map
+from benchmarks.cli.app import JsonOpt, MaxCellsOpt, ModelOpt, ResolutionOpt, app, emit_json, load_user_map
 from mapping import (
     DEFAULT_MAX_CELLS,
     ConfigError,
@@ -76,9 +76,7 @@ def merge(
     reject_below: Annotated[
         float, typer.Option("--reject-below", help="Quality under which reject and prune drop a map's cells.")
     ] = RuleParams.reject_below,
-    model: Annotated[
-        Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")
-    ] = None,
+    model: ModelOpt = None,
     rrd: Annotated[
         Path | None, typer.Option("--rrd", help="Rerun recording of the inputs and the merge.")
     ] = None,

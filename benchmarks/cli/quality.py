@@ -11,6 +11,7 @@ from benchmarks.bench.executors import EXECUTORS
 from benchmarks.cli.app import (
     JsonOpt,
     MaxCellsOpt,
+    ModelOpt,
     ResolutionOpt,
     app,
     emit_json,
@@ -138,9 +139,16 @@ def train(
     ] = TrainConfig.batch,
     device: Annotated[str, typer.Option("--device", help=", ".join(DEVICES) + ".")] = TrainConfig.device,
     no_augment: Annotated[bool, typer.Option("--no-augment", help="No rotations and flips.")] = False,
+    arch: Annotated[
+        str,
+        typer.Option(
+            "--arch",
+            help="seed-v0: the seed's QualityNet; quality-v1: its p4 form, invariant to quarter turns.",
+        ),
+    ] = TrainConfig.arch,
     json_out: JsonOpt = False,
 ) -> None:
-    """Train QualityNet (Adam 1e-3, cross-entropy), keeping the epoch with the lowest validation loss.
+    """Train a quality network (Adam 1e-3, cross-entropy), keeping the epoch with the lowest validation loss.
 
     Writes OUT (weights, architecture, config, the dataset manifest's hash) and
     OUT with suffix .curves.png (loss and accuracy per epoch).
@@ -153,7 +161,9 @@ def train(
 
     if out.suffix != ".pt":
         raise OutputError("model output must end in .pt", path=out)
-    config = TrainConfig(epochs=epochs, batch=batch, seed=seed, device=device, augment=not no_augment)
+    config = TrainConfig(
+        epochs=epochs, batch=batch, seed=seed, device=device, augment=not no_augment, arch=arch
+    )
     manifest = read_manifest(data)
     sets = {s: load_split(data, s, manifest) for s in ("train", "val", "test")}
     steps = epochs * -(-len(sets["train"]) // batch)
@@ -198,9 +208,7 @@ def train(
 @app.command()
 def score(
     map_path: Annotated[Path, typer.Argument(help="A ROS map YAML, or a PGM/PNG with --resolution.")],
-    model: Annotated[
-        Path | None, typer.Option("--model", help="A checkpoint, or a shipped model id (default: seed-v0).")
-    ] = None,
+    model: ModelOpt = None,
     heatmap: Annotated[
         Path | None, typer.Option("--heatmap", help="Write the region-quality PNG here.")
     ] = None,

@@ -203,6 +203,8 @@ def spearman(x, y) -> float:
 
 
 def scatter_png(rows: list[dict]) -> bytes:
+    """Score against ψ of the held-out maps that have a score."""
+    rows = [r for r in rows if r["score"] is not None]
     fig, ax = pyplot().subplots(figsize=(6, 4.5))
     sc = ax.scatter(
         [r["psi_cells"] for r in rows],
@@ -222,6 +224,41 @@ def _fmt(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3f}"
 
 
+#: The side-by-side table's figures: (label, the target where the issue set one, how to read it).
+SIDE_BY_SIDE: tuple[tuple[str, str, Callable[[dict], float | None]], ...] = (
+    ("Spearman(score, ψ observed area)", "<= -0.9", lambda s: s["spearman"]["CNN score"]["psi"]),
+    (
+        "Spearman(own-lattice score, ψ)",
+        "",
+        lambda s: s["spearman"]["CNN, own lattice only (the seed's score)"]["psi"],
+    ),
+    ("the labels' ceiling", "", lambda s: s["label_ceiling"]["psi"]),
+    ("balanced fragment accuracy", ">= 0.9", lambda s: s["balanced_accuracy"]),
+    ("ROC AUC of P(good)", "", lambda s: s["separability"]["auc"]),
+    ("fragment accuracy", "", lambda s: s["fragment_accuracy"]),
+    ("mean score, noise-free maps", ">= 0.85", lambda s: s["per_noise_level"]["0.0"]["mean_score"]),
+    ("median score, real maps with a YAML", ">= 0.6", lambda s: s["real_map_median_score"]),
+    ("largest score change, real map turned", "<= 0.03", lambda s: s["real_map_largest_turn_change"]),
+)
+
+
+def side_by_side(summary: dict) -> list[str]:
+    """The markdown table of the report's model beside the compared one (empty without one)."""
+    other = summary.get("compared")
+    if other is None:
+        return []
+    lines = [
+        "## The two models on the same maps",
+        "",
+        f"| figure | target | `{summary['architecture']}` ({summary['model']}) "
+        f"| `{other['architecture']}` ({other['model']}) |",
+        "|---|---|---|---|",
+    ]
+    for label, target, read in SIDE_BY_SIDE:
+        lines.append(f"| {label} | {target} | {_fmt(read(summary))} | {_fmt(read(other))} |")
+    return [*lines, "", "The sections below are the first model's; the JSON holds both in full.", ""]
+
+
 def markdown(summary: dict) -> str:
     s = summary
     lines = [
@@ -231,6 +268,7 @@ def markdown(summary: dict) -> str:
         f"worlds {', '.join(s['worlds'])}, mapper `{s['mapper']}`, noise levels 0-1). "
         f"Command: `{s['command']}`.",
         "",
+        *side_by_side(s),
         "## 1. Fragment accuracy on held-out worlds",
         "",
         "| labels | fragments | accuracy |",
@@ -294,7 +332,11 @@ def markdown(summary: dict) -> str:
             f"| {r['map']} | {r['shape'][1]}x{r['shape'][0]} | {r['resolution_m']:g} | {_fmt(r['score'])} "
             f"| {_fmt(r['lattice_score'])} | {r['fragments']} | {turns} | [png]({r['heatmap']}) |"
         )
-    lines += ["", f"Median score of the maps with a YAML: {_fmt(s['real_map_median_score'])}."]
+    lines += [
+        "",
+        f"Median score of the maps with a YAML: {_fmt(s['real_map_median_score'])}; the largest score "
+        f"change of one turned: {_fmt(s['real_map_largest_turn_change'])}.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -315,17 +357,36 @@ def run(
     out: Path,
     *,
     model_path: Path | None = None,
+    compare_path: Path | None = None,
     command: str = "gridmerge eval quality",
     progress: Callable[[int], None] | None = None,
 ) -> dict:
-    """Write the report into ``out`` and return its summary; ``progress(1)`` after every map."""
+    """Write the report into ``out`` and return its summary; ``progress(1)`` after every map.
+
+    With ``compare_path``, a second model judges the same held-out and real maps:
+    its summary is ``summary["compared"]`` (heatmaps in ``out/heatmaps-compared``),
+    and the report opens with the two side by side.
+    """
     out = check_writable_dir(out)
-    model = load_model(model_path)
-    rows = []
+    models = [load_model(model_path)] + ([load_model(compare_path)] if compare_path is not None else [])
+    rows: list[list[dict]] = [[] for _ in models]
     for rec, grid, truth in held_out_maps(config.runs_per_level, config.duration_s):
-        rows.append({**rec, **evaluate_map(model, grid, truth)})
+        for model_rows, model in zip(rows, models, strict=True):
+            model_rows.append({**rec, **evaluate_map(model, grid, truth)})
         if progress:
             progress(1)
+    summary = summarise(models[0], rows[0], out, "heatmaps", command)
+    atomic_write_bytes(out / "score_vs_psi.png", scatter_png(rows[0]))
+    if compare_path is not None:
+        compared = summarise(models[1], rows[1], out, "heatmaps-compared", command)
+        summary["compared"] = {k: v for k, v in compared.items() if k != "held_out"}
+    atomic_write_bytes(out / "report.json", (json.dumps(summary, indent=1) + "\n").encode())
+    atomic_write_bytes(out / "report.md", markdown(summary).encode())
+    return summary
+
+
+def summarise(model, rows: list[dict], out: Path, heatmaps: str, command: str) -> dict:
+    """One model's figures over its held-out rows, and its real-map table (heatmaps in ``out/heatmaps``)."""
     scored = [r for r in rows if r["score"] is not None and r["score_own"] is not None]
     n_frag = sum(r["fragments"] for r in rows)
     per_level = {}
@@ -355,33 +416,10 @@ def run(
     # What a perfect classifier of the labels would reach: each map's share of good labels.
     share = [r["good_labels"] / r["fragments"] for r in scored]  # scored maps have own fragments
     ceiling = {"psi": spearman(share, psi), "psi_unmasked": spearman(share, psi_u)}
-    atomic_write_bytes(out / "score_vs_psi.png", scatter_png(scored))
-    real = []
-    heat_dir = out / "heatmaps"
-    for name, path in real_map_paths():
-        grid = load_real(name, path)
-        rep = score(grid, model=model)
-        heat = heat_dir / (name.replace("/", "__").rsplit(".", 1)[0] + ".png")
-        write_heatmap(heat, grid, rep)
-        changes = {}
-        for deg in TURNS_DEG:
-            turned_score = score(turned(grid, math.radians(deg)), model=model).score
-            ok = rep.score is not None and turned_score is not None
-            changes[f"{deg:g}"] = turned_score - rep.score if ok else None
-        real.append(
-            {
-                "map": name,
-                "shape": list(grid.shape),
-                "resolution_m": grid.resolution_m,
-                "score": rep.score,
-                "lattice_score": rep.lattice_score,
-                "fragments": rep.fragments,
-                "turned_score_change": changes,
-                "heatmap": str(heat.relative_to(out)),
-            }
-        )
-    summary = {
+    real = real_map_table(model, out, heatmaps)
+    return {
         "model": str(model.path),
+        "architecture": model.meta.get("architecture", {}).get("name"),
         "command": command,
         "maps": len(rows),
         "worlds": sorted({r["world"] for r in rows}),
@@ -402,8 +440,46 @@ def run(
         "label_config": asdict(LabelConfig()),
         "real_maps": real,
         "real_map_median_score": median_score(real),
+        "real_map_largest_turn_change": largest_turn_change(real),
         "held_out": rows,
     }
-    atomic_write_bytes(out / "report.json", (json.dumps(summary, indent=1) + "\n").encode())
-    atomic_write_bytes(out / "report.md", markdown(summary).encode())
-    return summary
+
+
+def real_map_table(model, out: Path, heatmaps: str) -> list[dict]:
+    """Every real map's score, lattice score and turned-score changes; its heatmap in ``out/heatmaps``."""
+    real = []
+    for name, path in real_map_paths():
+        grid = load_real(name, path)
+        rep = score(grid, model=model)
+        heat = out / heatmaps / (name.replace("/", "__").rsplit(".", 1)[0] + ".png")
+        write_heatmap(heat, grid, rep)
+        changes = {}
+        for deg in TURNS_DEG:
+            turned_score = score(turned(grid, math.radians(deg)), model=model).score
+            ok = rep.score is not None and turned_score is not None
+            changes[f"{deg:g}"] = turned_score - rep.score if ok else None
+        real.append(
+            {
+                "map": name,
+                "shape": list(grid.shape),
+                "resolution_m": grid.resolution_m,
+                "score": rep.score,
+                "lattice_score": rep.lattice_score,
+                "fragments": rep.fragments,
+                "turned_score_change": changes,
+                "heatmap": str(heat.relative_to(out)),
+            }
+        )
+    return real
+
+
+def largest_turn_change(real: list[dict]) -> float | None:
+    """The largest score change of a real map with a YAML over :data:`TURNS_DEG` (the issue's 0.03)."""
+    changes = [
+        abs(d)
+        for r in real
+        if r["map"].endswith(".yaml")
+        for d in r["turned_score_change"].values()
+        if d is not None
+    ]
+    return max(changes) if changes else None

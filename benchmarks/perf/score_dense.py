@@ -4,8 +4,10 @@
 fragment on the stride-8 lattice of a 1000 x 1000 map; they must agree to 1e-4
 (``max_abs_diff``) before they are timed. Then, on a 2000 x 2000 map
 (``--score-size``), the whole of ``quality.score`` with the default model
-against one dense pass of the seed network over that map (``score_vs_dense``:
-the issue's limit is 8), and the dense pass's multiply-accumulates per second
+against one dense pass of the seed network (``seed-v0``) over that map
+(``score_vs_dense``: the issue's limit is 8; ``view_passes`` counts the dense
+passes the views take, 4 with ``quality-v1``, which judges a view once for its
+four quarter turns), and the seed network's multiply-accumulates per second
 against those of plain ``conv2d`` calls of the same layer shapes on one tile
 (``macs``: the fused pass, pools and ReLU included, against the unfused
 layers' convolutions alone). ``--memory`` also scores a
@@ -139,16 +141,21 @@ def main() -> None:
     }
     big = random_map(args.score_size, rng)
     grid = OccupancyGrid.from_prob(big, model.resolution_m)
-    t_pass = best_time_s(lambda: dense_good_prob(net, big), repeat=args.repeat)
+    seed_net = load_model("seed-v0").net
+    t_pass = best_time_s(lambda: dense_good_prob(seed_net, big), repeat=args.repeat)
+    t_default_pass = best_time_s(lambda: dense_good_prob(net, big), repeat=args.repeat)
     t_score = best_time_s(lambda: score(grid, model=model), repeat=args.repeat)
     result["score_vs_dense"] = {
         "shape": [args.score_size] * 2,
+        "model": model.meta.get("architecture", {}).get("name"),
         "views": 4 * len(VIEW_TURNS_DEG),
+        "view_passes": len(VIEW_TURNS_DEG) * (1 if net.quarter_turn_invariant else 4),
         "dense_pass_s": t_pass,
+        "default_model_dense_pass_s": t_default_pass,
         "score_s": t_score,
         "ratio": t_score / t_pass,
     }
-    result["macs"] = mac_rates(net, repeat=args.repeat)
+    result["macs"] = mac_rates(seed_net, repeat=args.repeat)
     if args.memory:
         for what in ("dense", "score"):
             proc = subprocess.run(

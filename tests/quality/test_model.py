@@ -92,27 +92,52 @@ def test_not_ours_and_unsafe(tmp_path):
 
 def test_missing_file(tmp_path):
     """A missing file or an unknown id: the message names the shipped ids."""
-    with pytest.raises(ModelError, match=r"does not exist \(shipped models are named by id: seed-v0\)"):
+    with pytest.raises(
+        ModelError, match=r"does not exist \(shipped models are named by id: seed-v0, quality-v1\)"
+    ):
         load_model(tmp_path / "nope.pt")
     with pytest.raises(ModelError, match="does not exist"):
         load_model("seed-v9")
 
 
+def _score_cli(tmp_path, model) -> subprocess.CompletedProcess:
+    """``gridmerge score`` of a map that need not exist, with ``--model model``: the model is read first."""
+    cmd = [sys.executable, "-m", "benchmarks.cli", "score", str(tmp_path / "whatever.yaml")]
+    return subprocess.run([*cmd, "--model", str(model)], capture_output=True, text=True)
+
+
 def test_cli_bad_model_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"garbage")
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "benchmarks.cli",
-            "score",
-            str(tmp_path / "whatever.yaml"),
-            "--model",
-            str(bad),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    proc = _score_cli(tmp_path, bad)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "bad.pt" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_quality_v1_round_trip_and_refusals(tmp_path):
+    """A quality-v1 checkpoint loads as QualityNetP4, and neither architecture takes the other's weights."""
+    from quality.net import QualityNetP4
+
+    net = QualityNetP4(torch.Generator().manual_seed(3))
+    m = load_model(save_checkpoint(tmp_path / "v1.pt", net))
+    assert isinstance(m.net, QualityNetP4) and not m.net.training
+    assert all(torch.equal(v, m.net.state_dict()[k]) for k, v in net.state_dict().items())
+    seed_ckpt = checkpoint_dict(QualityNet())
+    swapped = {**seed_ckpt, "architecture": dict(QualityNetP4.ARCHITECTURE)}
+    with pytest.raises(ModelError, match="do not fit QualityNetP4"):
+        load_model(_save(tmp_path, swapped))
+    swapped = {**checkpoint_dict(net), "architecture": seed_ckpt["architecture"]}
+    with pytest.raises(ModelError, match="do not fit QualityNet:"):
+        load_model(_save(tmp_path, swapped))
+    unknown = {**seed_ckpt, "architecture": {**seed_ckpt["architecture"], "name": "ResNet"}}
+    with pytest.raises(ModelError, match="architecture 'ResNet' is none of QualityNet, QualityNetP4"):
+        load_model(_save(tmp_path, unknown))
+
+
+def test_cli_other_architectures_weights_exit_2(tmp_path):
+    from quality.net import QualityNetP4
+
+    ckpt = {**checkpoint_dict(QualityNet()), "architecture": dict(QualityNetP4.ARCHITECTURE)}
+    proc = _score_cli(tmp_path, _save(tmp_path, ckpt))
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "x.pt" in proc.stderr and "do not fit QualityNetP4" in proc.stderr

@@ -1,4 +1,4 @@
-"""QualityNet: shapes, dense scoring against fragment batching, tiling, reproducible training."""
+"""QualityNet and quality-v1: shapes, dense against batched scoring, tiling, invariance, training."""
 
 import numpy as np
 import pytest
@@ -78,7 +78,7 @@ def test_fused_pools_equal_the_layers(side):
     net = QualityNet(generator=torch.Generator().manual_seed(0)).eval()
     x = torch.randn(2, 1, side, side + 3, generator=torch.Generator().manual_seed(1))
     want = torch.nn.functional.max_pool2d(net.features[0](x), 2)
-    assert torch.equal(_conv_pool_2(x, net.features[0]), want)
+    assert torch.equal(_conv_pool_2(x, net.features[0].weight, net.features[0].bias), want)
     y = torch.randn(1, 32, side, side + 1, generator=torch.Generator().manual_seed(2))
     assert torch.equal(_max_pool_3_2(y), torch.nn.functional.max_pool2d(y, 3, 2))
 
@@ -136,6 +136,8 @@ def test_bad_training_config():
         TrainConfig(device="tpu")
     with pytest.raises(ConfigError, match="epochs"):
         TrainConfig(epochs=0)
+    with pytest.raises(ConfigError, match=r"arch must be one of \('seed-v0', 'quality-v1'\), got arch='v2'"):
+        TrainConfig(arch="v2")
 
 
 def test_mac_benchmark_layer_shapes_are_the_dense_passes():
@@ -152,3 +154,43 @@ def test_mac_benchmark_layer_shapes_are_the_dense_passes():
             f = layer(f)
     seen += [tuple(f.shape), (1, 50, *f.shape[-2:])]
     assert [shape for _, _, shape in layer_inputs(net, side)] == seen
+
+
+def test_quality_v1_is_invariant_to_quarter_turns():
+    """QualityNetP4 expands to the seed's layer widths, and a quarter turn of a fragment changes nothing."""
+    from quality.net import QualityNetP4
+
+    net = QualityNetP4(torch.Generator().manual_seed(0)).eval()
+    assert [conv.expanded()[0].shape[0] for conv in net.convs] == [8, 16, 32]
+    x = torch.randn(64, 1, 32, 32, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        logits = net(x)
+        for k in (1, 2, 3):
+            torch.testing.assert_close(net(torch.rot90(x, k, dims=(2, 3))), logits, atol=1e-5, rtol=0)
+        # A flip is not in the group: the output may change (so the check above can fail).
+        assert float((net(torch.flip(x, dims=(3,))) - logits).abs().max()) > 1e-3
+
+
+@pytest.mark.parametrize("shape", [(203, 157), (32, 32), (300, 41)])
+def test_quality_v1_dense_matches_batched(shape):
+    from quality.net import QualityNetP4
+
+    net = QualityNetP4(torch.Generator().manual_seed(2)).eval()
+    prob = np.random.default_rng(1).random(shape).astype(np.float32)
+    dense = dense_good_prob(net, prob, tile_outputs=5)
+    batched = batched_good_prob(net, extract(prob, lattice(shape))).reshape(lattice_shape(shape))
+    assert float(np.abs(dense - batched).max()) < 1e-4
+
+
+def test_quality_v1_is_deterministic_and_trains_reproducibly():
+    from quality.net import QualityNetP4
+
+    a, b = (QualityNetP4(torch.Generator().manual_seed(4)) for _ in range(2))
+    c = QualityNetP4(torch.Generator().manual_seed(5))
+    assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
+    assert not torch.equal(a.fc.weight, c.fc.weight)
+    cfg = TrainConfig(epochs=2, batch=20, seed=5, device="cpu", arch="quality-v1")
+    r1, r2 = (train(tiny_set(0), tiny_set(1), cfg) for _ in range(2))
+    assert isinstance(r1.net, QualityNetP4) and r1.config["arch"] == "quality-v1"
+    assert all(torch.equal(r1.net.state_dict()[k], v) for k, v in r2.net.state_dict().items())
+    assert evaluate(r1.net, tiny_set(2))["accuracy"] > 0.9

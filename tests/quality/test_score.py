@@ -134,3 +134,28 @@ def test_cli_score_json_and_heatmap(tmp_path, real_map):
 def test_explicit_model_argument(real_map):
     m = load_model()
     assert score(real_map, model=m).score == score(real_map, model=m.path).score
+
+
+def test_quarter_turn_invariant_model_judges_each_view_once(monkeypatch):
+    """quality-v1 judges a view once for its four quarter turns: the same score and region as all 16."""
+    import torch
+
+    from quality.model import QualityModel
+    from quality.net import QualityNetP4
+
+    rng = np.random.default_rng(0)
+    cls = np.zeros((180, 150), np.int8)  # free rooms with walls, some speckle and an unknown corner
+    cls[::30, :] = cls[:, ::30] = 1
+    cls[rng.random(cls.shape) < 0.03] = 1
+    cls[:40, :50] = -1
+    grid = OccupancyGrid.from_trinary(cls, 0.05)
+    model = QualityModel(QualityNetP4(torch.Generator().manual_seed(0)).eval())
+    calls = []
+    real_pass = score.__globals__["_lattice_good"]
+    monkeypatch.setitem(score.__globals__, "_lattice_good", lambda *a: calls.append(1) or real_pass(*a))
+    once = score(grid, model=model)
+    monkeypatch.setattr(QualityNetP4, "quarter_turn_invariant", False)
+    all_16 = score(grid, model=model)
+    assert len(calls) == 5 + 17  # dense passes: 4 views and the own lattice, then 16 views and it
+    assert once.score == pytest.approx(all_16.score, abs=1e-6)
+    np.testing.assert_allclose(once.region, all_16.region, atol=1e-5)

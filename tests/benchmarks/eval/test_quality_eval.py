@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from scipy.stats import spearmanr
 
 from benchmarks.cli import main
@@ -11,6 +12,8 @@ from benchmarks.data import real_maps
 from benchmarks.eval import quality as quality_eval
 from benchmarks.seeds import EVAL_SEED_MIN
 from mapping import OccupancyGrid, write_map
+from quality.model import save_checkpoint
+from quality.net import QualityNetP4
 
 
 @pytest.mark.slow
@@ -20,9 +23,12 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     rooms = np.where((r % 30 == 0) | (c % 35 == 0), 100, 0)
     write_map(OccupancyGrid.from_trinary(rooms, 0.05), tmp_path / "real" / "site" / "rooms.yaml")
     monkeypatch.setattr(real_maps, "REAL_MAPS", tmp_path / "real")
+    # A second architecture to judge the same maps beside the default (untrained: its figures differ).
+    other = save_checkpoint(tmp_path / "p4.pt", QualityNetP4(torch.Generator().manual_seed(0)))
     with pytest.raises(SystemExit) as exc:
         main(
             ["eval", "quality", "--out", str(tmp_path), "--runs-per-level", "1", "--duration", "4", "--json"]
+            + ["--compare", str(other)]
         )
     assert exc.value.code == 0
     summary = json.loads(capsys.readouterr().out)
@@ -78,6 +84,17 @@ def test_report_on_short_held_out_runs(tmp_path, capsys, monkeypatch):
     assert set(real["turned_score_change"]) == {f"{d:g}" for d in quality_eval.TURNS_DEG}
     assert all(abs(v) < 1.0 for v in real["turned_score_change"].values())
     assert (tmp_path / real["heatmap"]).read_bytes()[:4] == b"\x89PNG"
+    turned_most = max(abs(v) for v in real["turned_score_change"].values())
+    assert summary["real_map_largest_turn_change"] == turned_most
+    # The compared model judged the same maps (same labels), with its own scores and heatmaps.
+    compared = summary["compared"]
+    assert (summary["architecture"], compared["architecture"]) == ("QualityNet", "QualityNetP4")
+    assert compared["maps"] == summary["maps"] and compared["fragments"] == summary["fragments"]
+    assert compared["per_noise_level"]["1.0"]["good_share"] == summary["per_noise_level"]["1.0"]["good_share"]
+    assert compared["fragment_accuracy"] != summary["fragment_accuracy"]
+    assert compared["real_maps"][0]["heatmap"].startswith("heatmaps-compared/")
+    assert (tmp_path / compared["real_maps"][0]["heatmap"]).read_bytes()[:4] == b"\x89PNG"
+    assert "## The two models on the same maps" in (tmp_path / "report.md").read_text()
 
 
 def test_held_out_maps_with_perfect_localisation_differ_only_where_there_is_drift():
