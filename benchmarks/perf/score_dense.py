@@ -7,7 +7,8 @@ fragment on the stride-8 lattice of a 1000 x 1000 map; they must agree to 1e-4
 against one dense pass of the seed network (``seed-v0``) over that map
 (``score_vs_dense``: the issue's limit is 8; ``view_passes`` counts the dense
 passes the views take, 4 with ``quality-v1``, which judges a view once for its
-four quarter turns), and the seed network's multiply-accumulates per second
+four quarter turns; ``score_vs_dense_quality-v1``, the same for the other
+shipped model), and the seed network's multiply-accumulates per second
 against those of plain ``conv2d`` calls of the same layer shapes on one tile
 (``macs``: the fused pass, pools and ReLU included, against the unfused
 layers' convolutions alone). ``--memory`` also scores a
@@ -33,7 +34,7 @@ from benchmarks.perf.common import best_time_s, parser, report
 from mapping import OccupancyGrid
 from quality import score
 from quality.fragments import EVAL_STEP, RECEPTIVE_CELLS, TILE_OUTPUTS, extract
-from quality.model import load_model
+from quality.model import SHIPPED_MODELS, load_model
 from quality.net import batched_good_prob, dense_good_prob, lattice_shape
 from quality.score import VIEW_TURNS_DEG
 
@@ -42,7 +43,7 @@ import json, resource, time
 import numpy as np
 from mapping import OccupancyGrid
 from quality import score
-from quality.model import load_model
+from quality.model import SHIPPED_MODELS, load_model
 from quality.net import dense_good_prob
 model = load_model()
 status = open("/proc/self/status").read().split("VmRSS:")[1]
@@ -143,18 +144,20 @@ def main() -> None:
     grid = OccupancyGrid.from_prob(big, model.resolution_m)
     seed_net = load_model("seed-v0").net
     t_pass = best_time_s(lambda: dense_good_prob(seed_net, big), repeat=args.repeat)
-    t_default_pass = best_time_s(lambda: dense_good_prob(net, big), repeat=args.repeat)
-    t_score = best_time_s(lambda: score(grid, model=model), repeat=args.repeat)
-    result["score_vs_dense"] = {
-        "shape": [args.score_size] * 2,
-        "model": model.meta.get("architecture", {}).get("name"),
-        "views": 4 * len(VIEW_TURNS_DEG),
-        "view_passes": len(VIEW_TURNS_DEG) * (1 if net.quarter_turn_invariant else 4),
-        "dense_pass_s": t_pass,
-        "default_model_dense_pass_s": t_default_pass,
-        "score_s": t_score,
-        "ratio": t_score / t_pass,
-    }
+    for model_id in SHIPPED_MODELS:  # the default first, the same map, the same run
+        m = load_model(model_id)
+        t_score = best_time_s(lambda m=m: score(grid, model=m), repeat=args.repeat)
+        key = "score_vs_dense" if m is model else f"score_vs_dense_{model_id}"
+        result[key] = {
+            "shape": [args.score_size] * 2,
+            "model": model_id,
+            "views": 4 * len(VIEW_TURNS_DEG),
+            "view_passes": len(VIEW_TURNS_DEG) * (1 if m.net.quarter_turn_invariant else 4),
+            "dense_pass_s": t_pass,
+            "model_dense_pass_s": best_time_s(lambda m=m: dense_good_prob(m.net, big), repeat=args.repeat),
+            "score_s": t_score,
+            "ratio": t_score / t_pass,
+        }
     result["macs"] = mac_rates(seed_net, repeat=args.repeat)
     if args.memory:
         for what in ("dense", "score"):
