@@ -58,12 +58,14 @@ class FragmentFilter:
                 raise MapValueError(f"{name} must lie in [0, 1], got {name}={v!r}")
 
 
-def box_sums(values: np.ndarray, size: int) -> np.ndarray:
+def box_sums(values: np.ndarray, size: int, *, step: int = 1) -> np.ndarray:
     """Sum of ``values`` over every ``size x size`` window, indexed by the window's first cell.
 
     Returns a ``(H - size + 1, W - size + 1)`` array (empty when the map is
     smaller than a window), from one integral image: float64, or exact int32
     counts for a boolean mask (half the memory, for the rate filters of big maps).
+    With ``step`` > 1, only the windows on the stride-``step`` lattice:
+    ``box_sums(values, size)[::step, ::step]``, for ``step**2`` times fewer sums.
 
     >>> box_sums(np.ones((4, 5)), 2)
     array([[4., 4., 4., 4.],
@@ -74,12 +76,15 @@ def box_sums(values: np.ndarray, size: int) -> np.ndarray:
     counts = v.dtype == np.bool_
     h, w = v.shape
     if h < size or w < size:
-        return np.zeros((max(h - size + 1, 0), max(w - size + 1, 0)), np.int32 if counts else np.float64)
+        shape = ((max(h - size, -1)) // step + 1, (max(w - size, -1)) // step + 1)
+        return np.zeros(shape, np.int32 if counts else np.float64)
     if counts:
         s = cv2.integral(v.view(np.uint8), sdepth=cv2.CV_32S)  # (H+1, W+1), s[r, c] = sum of v[:r, :c]
     else:
         s = cv2.integral(v.astype(np.float64, copy=False), sdepth=cv2.CV_64F)
-    return s[size:, size:] - s[:-size, size:] - s[size:, :-size] + s[:-size, :-size]
+    r1, r0 = slice(size, None, step), slice(0, h - size + 1, step)  # window ends and starts
+    c1, c0 = slice(size, None, step), slice(0, w - size + 1, step)
+    return s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0]
 
 
 def qualifying_windows(grid: OccupancyGrid, filt: FragmentFilter = FragmentFilter()) -> np.ndarray:
@@ -97,25 +102,13 @@ def qualifying_masks(
 ) -> np.ndarray:
     """:func:`qualifying_windows` from a map's boolean known and occupied masks.
 
-    With ``step`` > 1, only the windows on the stride-``step`` lattice:
-    ``qualifying_masks(known, occupied)[::step, ::step]``, from the same
-    integral images but ``step**2`` times fewer sums (what a dense pass needs).
+    With ``step`` > 1, only the windows on the stride-``step`` lattice (what a
+    dense pass needs): ``qualifying_masks(known, occupied)[::step, ::step]``.
     """
-    size = filt.size
-    h, w = known.shape
-    if h < size or w < size:
-        return np.zeros(((max(h - size, -1)) // step + 1, (max(w - size, -1)) // step + 1), bool)
-    area = float(size * size)
-    ok = None
+    area = float(filt.size * filt.size)
     # Counts against rate x area; a small tolerance keeps a window exactly at a threshold in.
-    for mask, rate in ((known, filt.min_known_rate), (occupied, filt.min_occupied_rate)):
-        s = cv2.integral(mask.view(np.uint8), sdepth=cv2.CV_32S)  # s[r, c] = sum of mask[:r, :c]
-        ends, starts = slice(size, None, step), slice(0, h - size + 1, step)
-        cols_end, cols_start = slice(size, None, step), slice(0, w - size + 1, step)
-        sums = s[ends, cols_end] - s[starts, cols_end] - s[ends, cols_start] + s[starts, cols_start]
-        passed = sums >= (rate - 1e-9) * area
-        ok = passed if ok is None else ok & passed
-    return ok
+    ok = box_sums(known, filt.size, step=step) >= (filt.min_known_rate - 1e-9) * area
+    return ok & (box_sums(occupied, filt.size, step=step) >= (filt.min_occupied_rate - 1e-9) * area)
 
 
 def lattice_positions(qualifying: np.ndarray, step: int = EVAL_STEP) -> np.ndarray:

@@ -17,6 +17,10 @@ drops a row, see :class:`QualityNet`). The network therefore looks at the
 
 The input is ``2 p - 1`` for occupancy probability ``p``: free -1, occupied
 +1, unknown exactly 0.
+
+:class:`QualityNetP4` (shipped as ``quality-v1``) is the same network as p4
+group convolutions: invariant to quarter turns by construction, with the
+same dense form and cost.
 """
 
 from __future__ import annotations
@@ -323,7 +327,7 @@ def lattice_shape(
 
 @torch.no_grad()
 def dense_good_prob(
-    net: QualityNet,
+    net: QualityNet | QualityNetP4,
     prob: np.ndarray,
     *,
     tile_outputs: int = TILE_OUTPUTS,
@@ -369,7 +373,7 @@ def dense_good_prob(
 
 @torch.no_grad()
 def batched_good_prob(
-    net: QualityNet, fragments: np.ndarray, *, batch: int = 4096, device: str = "cpu"
+    net: QualityNet | QualityNetP4, fragments: np.ndarray, *, batch: int = 4096, device: str = "cpu"
 ) -> np.ndarray:
     """P(good) of fragments ``(N, 32, 32)`` given as occupancy probabilities, batch by batch."""
     net.eval()

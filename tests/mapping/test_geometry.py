@@ -123,6 +123,29 @@ def test_supersampled_turn_is_class_aware():
         resample_onto(g, canvas, pose, interpolation="linear", supersample=2)
 
 
+@pytest.mark.parametrize("supersample", [2, 3, 15])
+def test_supersampled_classes_count_every_sample(supersample):
+    """One weighted sum per cell gives what counting each sample's class does (the rule of downsample)."""
+    from mapping.geometry import supersampled_classes
+
+    g = _blocky(np.random.default_rng(7))
+    canvas, pose = turn_about_centre(g.spec, 0.6, resolution_m=g.resolution_m * 1.5)
+    classes = g.free.astype(np.uint8) + 2 * g.occupied.astype(np.uint8)
+    occupied, free = np.zeros(canvas.shape, int), np.zeros(canvas.shape, int)
+    (ox, oy, yaw), res = canvas.origin, canvas.resolution_m
+    for i in range(supersample):
+        for j in range(supersample):
+            du, dv = ((j + 0.5) / supersample - 0.5) * res, ((i + 0.5) / supersample - 0.5) * res
+            x, y = ox + math.cos(yaw) * du - math.sin(yaw) * dv, oy + math.sin(yaw) * du + math.cos(yaw) * dv
+            sample = warp_values(classes, g.spec, GridSpec(canvas.shape, res, Pose2(x, y, yaw)), pose)
+            occupied += sample == 2
+            free += sample == 1
+    want = np.where(occupied > 0, 2, np.where(2 * free >= supersample**2, 1, 0))
+    np.testing.assert_array_equal(supersampled_classes(g, canvas, pose, supersample), want)
+    with pytest.raises(ValueError, match="supersample must be <= 15"):
+        supersampled_classes(g, canvas, pose, 16)
+
+
 def test_warp_values_carries_fields_like_the_grid():
     g = _blocky(np.random.default_rng(6))
     canvas, pose = turn_about_centre(g.spec, 0.7)

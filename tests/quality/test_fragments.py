@@ -40,6 +40,9 @@ def test_box_sums_match_brute_force(h, w, size, seed):
     counts = box_sums(mask, size)
     assert counts.dtype == np.int32
     np.testing.assert_array_equal(counts, box_sums(mask.astype(np.float64), size))
+    for step in (2, 3, 8):  # the windows on a lattice only, shape included
+        np.testing.assert_array_equal(box_sums(mask, size, step=step), counts[::step, ::step])
+        np.testing.assert_allclose(box_sums(v, size, step=step), want[::step, ::step], atol=1e-9)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

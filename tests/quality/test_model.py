@@ -35,6 +35,16 @@ def test_default_model_ships_and_records_its_data():
     assert (data["max_shift_cells"], data["max_turn_deg"]) == search
 
 
+def test_quality_v1_ships_trained_on_the_defaults_data():
+    """The shipped quality-v1 is QualityNetP4, trained by the same script on the same fragments."""
+    from quality.net import QualityNetP4
+
+    v1, seed = load_model("quality-v1"), load_model()
+    assert isinstance(v1.net, QualityNetP4) and v1.path.name == "quality-v1.pt"
+    assert v1.meta["config"]["arch"] == "quality-v1" and seed.meta["config"]["arch"] == "seed-v0"
+    assert v1.meta["dataset"] == seed.meta["dataset"] and v1.meta["history"]["val_loss"]
+
+
 @pytest.mark.parametrize(
     "content",
     [b"", b"not a checkpoint at all", b"PK\x03\x04broken zip", b"junk\n"],
