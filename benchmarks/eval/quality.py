@@ -102,34 +102,53 @@ def observed_mask(grid: OccupancyGrid, reach_cells: int) -> np.ndarray:
     return l1_distance_to(grid.known) <= reach_cells
 
 
-def evaluate_map(model, grid: OccupancyGrid, truth: OccupancyGrid) -> dict:
-    """Score, ψ, baselines and fragment agreement for one held-out map."""
-    report = score(grid, model=model)
-    g, t = to_model_resolution(grid, model.resolution_m), to_model_resolution(truth, model.resolution_m)
-    lab = label_fragments(g, t, report.positions)
-    lab_no_search = label_fragments(g, t, report.positions, NO_SEARCH)
-    p_good = report.fragment_good
-    pred = p_good >= 0.5
+def evaluate_map(models: list, grid: OccupancyGrid, truth: OccupancyGrid) -> list[dict]:
+    """Score, ψ, baselines and fragment agreement for one held-out map, one record per model.
+
+    ψ, the baselines and the labels do not depend on the model: they are
+    computed once (the labels once per model resolution), so a second model
+    costs its scoring only.
+    """
     mask = observed_mask(grid, LabelConfig().truth_reach_cells)
-    return {
-        "score": report.score,
-        "score_own": report.lattice_score,
-        "fragments": report.fragments,
+    shared = {
         "psi_cells": picture_distance(truth, grid, mask=mask).psi_cells,
         "psi_unmasked_cells": picture_distance(truth, grid).psi_cells,
         "baselines": {name: fn(grid) for name, fn in BASELINES.items()},
-        "correct": int((pred == lab.good).sum()),
-        "correct_good": int((pred & lab.good).sum()),
-        "correct_no_search": int((pred == lab_no_search.good).sum()),
-        "good_labels": int(lab.good.sum()),
-        "good_labels_no_search": int(lab_no_search.good.sum()),
-        "labels_changed_by_search": int((lab.good != lab_no_search.good).sum()),
-        **psi_band_counts(lab.psi_local, lab.good, p_good),
-        **{
-            f"p_good_hist_{name}": np.histogram(p_good[sel], P_GOOD_BINS, (0.0, 1.0))[0].tolist()
-            for name, sel in (("good", lab.good), ("poor", ~lab.good))
-        },
     }
+    labels: dict[float, tuple] = {}
+    records = []
+    for model in models:
+        report = score(grid, model=model)
+        res = model.resolution_m
+        if res not in labels:  # the positions, the map's own lattice, depend on the resolution only
+            g, t = to_model_resolution(grid, res), to_model_resolution(truth, res)
+            labels[res] = (
+                label_fragments(g, t, report.positions),
+                label_fragments(g, t, report.positions, NO_SEARCH),
+            )
+        lab, lab_no_search = labels[res]
+        p_good = report.fragment_good
+        pred = p_good >= 0.5
+        records.append(
+            {
+                "score": report.score,
+                "score_own": report.lattice_score,
+                "fragments": report.fragments,
+                **shared,
+                "correct": int((pred == lab.good).sum()),
+                "correct_good": int((pred & lab.good).sum()),
+                "correct_no_search": int((pred == lab_no_search.good).sum()),
+                "good_labels": int(lab.good.sum()),
+                "good_labels_no_search": int(lab_no_search.good.sum()),
+                "labels_changed_by_search": int((lab.good != lab_no_search.good).sum()),
+                **psi_band_counts(lab.psi_local, lab.good, p_good),
+                **{
+                    f"p_good_hist_{name}": np.histogram(p_good[sel], P_GOOD_BINS, (0.0, 1.0))[0].tolist()
+                    for name, sel in (("good", lab.good), ("poor", ~lab.good))
+                },
+            }
+        )
+    return records
 
 
 def confusion(rows: list[dict]) -> list[list[int]]:
@@ -371,8 +390,8 @@ def run(
     models = [load_model(model_path)] + ([load_model(compare_path)] if compare_path is not None else [])
     rows: list[list[dict]] = [[] for _ in models]
     for rec, grid, truth in held_out_maps(config.runs_per_level, config.duration_s):
-        for model_rows, model in zip(rows, models, strict=True):
-            model_rows.append({**rec, **evaluate_map(model, grid, truth)})
+        for model_rows, record in zip(rows, evaluate_map(models, grid, truth), strict=True):
+            model_rows.append({**rec, **record})
         if progress:
             progress(1)
     summary = summarise(models[0], rows[0], out, "heatmaps", command)
