@@ -1,7 +1,7 @@
 """Quality network checkpoints: saving, safe loading, and the shipped models.
 
 A checkpoint is a plain ``dict`` saved with ``torch.save``: the weights, the
-architecture description (:data:`quality.net.ARCHITECTURE`), the model
+architecture description (:data:`quality.net.ARCHITECTURE` or ``ARCHITECTURE_P4``), the model
 resolution, the training config, the dataset manifest's SHA-256 and the
 training history. It is loaded with ``weights_only=True``, so a checkpoint can
 hold tensors and plain values only and loading one never runs code. A file
@@ -21,7 +21,7 @@ from mapping import GridmergeError, atomic_write_bytes
 from quality.fragments import MODEL_RESOLUTION_M
 
 if TYPE_CHECKING:
-    from quality.net import QualityNet
+    from quality.net import QualityNet, QualityNetP4
 
 # torch and quality.net (1-2 s to import) are imported by the functions that touch a network,
 # so that the commands that never do (info, metric, merge with naive or max) start at once.
@@ -45,13 +45,15 @@ class ModelError(GridmergeError):
 class QualityModel:
     """A trained quality network (QualityNet or QualityNetP4, in eval mode) and what its checkpoint says."""
 
-    net: QualityNet
+    net: QualityNet | QualityNetP4
     resolution_m: float = MODEL_RESOLUTION_M
     meta: dict = field(default_factory=dict)
     path: Path | None = None
 
 
-def checkpoint_dict(net: QualityNet, *, resolution_m: float = MODEL_RESOLUTION_M, **meta) -> dict:
+def checkpoint_dict(
+    net: QualityNet | QualityNetP4, *, resolution_m: float = MODEL_RESOLUTION_M, **meta
+) -> dict:
     """The checkpoint of ``net``: weights, architecture, resolution and the ``meta`` fields given."""
     return {
         "format": CHECKPOINT_FORMAT,
@@ -63,7 +65,7 @@ def checkpoint_dict(net: QualityNet, *, resolution_m: float = MODEL_RESOLUTION_M
     }
 
 
-def save_checkpoint(path: str | Path, net: QualityNet, **meta) -> Path:
+def save_checkpoint(path: str | Path, net: QualityNet | QualityNetP4, **meta) -> Path:
     """Write ``net``'s checkpoint to ``path`` atomically (see :func:`checkpoint_dict`)."""
     import torch
 
@@ -95,10 +97,11 @@ def model_from_checkpoint(ckpt: object, *, path: Path | None = None) -> QualityM
     if not isinstance(arch, dict):
         raise ModelError(f"checkpoint has no architecture description, got {type(arch).__name__}", **where)
     nets = {net_class.ARCHITECTURE["name"]: net_class for net_class in NETS.values()}
-    net_class = nets.get(arch.get("name"))
+    name = arch.get("name")
+    net_class = nets.get(name) if isinstance(name, str) else None
     if net_class is None:
         known = ", ".join(nets)
-        raise ModelError(f"checkpoint architecture {quote(arch.get('name'))} is none of {known}", **where)
+        raise ModelError(f"checkpoint architecture {quote(name)} is none of {known}", **where)
     want = net_class.ARCHITECTURE
     # Compared by repr: the values may be tensors, whose == is no bool.
     diff = sorted(quote(k) for k in {*want, *arch} if repr(arch.get(k)) != repr(want.get(k)))

@@ -142,6 +142,9 @@ def test_quality_v1_round_trip_and_refusals(tmp_path):
     unknown = {**seed_ckpt, "architecture": {**seed_ckpt["architecture"], "name": "ResNet"}}
     with pytest.raises(ModelError, match="architecture 'ResNet' is none of QualityNet, QualityNetP4"):
         load_model(_save(tmp_path, unknown))
+    unhashable = {**seed_ckpt, "architecture": {**seed_ckpt["architecture"], "name": ["QualityNet"]}}
+    with pytest.raises(ModelError, match=r"architecture \['QualityNet'\] is none of"):
+        load_model(_save(tmp_path, unhashable))
 
 
 def test_cli_other_architectures_weights_exit_2(tmp_path):
