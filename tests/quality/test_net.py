@@ -136,6 +136,10 @@ def test_bad_training_config():
         TrainConfig(device="tpu")
     with pytest.raises(ConfigError, match="epochs"):
         TrainConfig(epochs=0)
+    from quality.net import NETS
+    from quality.train import ARCHS
+
+    assert ARCHS == tuple(NETS)  # the CLI's list, kept free of torch, names every architecture
     with pytest.raises(ConfigError, match=r"arch must be one of \('seed-v0', 'quality-v1'\), got arch='v2'"):
         TrainConfig(arch="v2")
 

@@ -144,9 +144,9 @@ def test_quarter_turn_invariant_model_judges_each_view_once(monkeypatch):
     from quality.net import QualityNetP4
 
     rng = np.random.default_rng(0)
-    cls = np.zeros((180, 150), np.int8)  # free rooms with walls, some speckle and an unknown corner
-    cls[::30, :] = cls[:, ::30] = 1
-    cls[rng.random(cls.shape) < 0.03] = 1
+    cls = np.zeros((180, 150), np.int16)  # free rooms with walls, some speckle and an unknown corner
+    cls[::30, :] = cls[:, ::30] = 100
+    cls[rng.random(cls.shape) < 0.03] = 100
     cls[:40, :50] = -1
     grid = OccupancyGrid.from_trinary(cls, 0.05)
     model = QualityModel(QualityNetP4(torch.Generator().manual_seed(0)).eval())
@@ -157,5 +157,6 @@ def test_quarter_turn_invariant_model_judges_each_view_once(monkeypatch):
     monkeypatch.setattr(QualityNetP4, "quarter_turn_invariant", False)
     all_16 = score(grid, model=model)
     assert len(calls) == 5 + 17  # dense passes: 4 views and the own lattice, then 16 views and it
+    assert once.fragments > 100 and np.isfinite(once.region).mean() > 0.5
     assert once.score == pytest.approx(all_16.score, abs=1e-6)
     np.testing.assert_allclose(once.region, all_16.region, atol=1e-5)
