@@ -1,6 +1,6 @@
 """The map-quality evaluation report: held-out worlds, rank correlation with ψ, baselines, real maps.
 
-``gridmerge eval quality [--out DIR] [--model M] [--runs-per-level K] [--json]``
+``gridmerge eval quality [--out DIR] [--model M] [--compare M] [--runs-per-level K] [--json]``
 simulates held-out maps (world seeds >= 1,000,000, reserved for evaluation
 and never used for training) over every world id and the noise levels 0, 0.1,
 ..., 1, then reports:
@@ -18,7 +18,9 @@ and never used for training) over every world id and the noise levels 0, 0.1,
    resampling, as ``tests/quality/test_score.py`` does; the issue's limit is 0.03).
 
 It writes ``DIR/report.md``, ``DIR/report.json``, a scatter plot of score
-against ψ and the heatmaps.
+against ψ and the heatmaps. With ``--compare``, a second model judges the
+same maps (the same labels, ψ and baselines) and the report opens with the
+two side by side (:data:`SIDE_BY_SIDE`).
 """
 
 from __future__ import annotations
