@@ -64,7 +64,35 @@ def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
             nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
 
 
-class QualityNet(nn.Module):
+class DenseNet(nn.Module):
+    """What the dense pass needs of a quality network: its plain weights and its orientations.
+
+    A subclass gives :meth:`dense_weights` (see :func:`_dense_logits`) and
+    ``orientations``, the number of consecutive hidden FC channels maximised
+    over (more than 1: invariant to quarter turns, so the scorer judges a
+    view once for its four quarter turns).
+    """
+
+    orientations = 1
+
+    @property
+    def quarter_turn_invariant(self) -> bool:
+        return self.orientations > 1
+
+    def dense_weights(self) -> DenseWeights:
+        raise NotImplementedError
+
+    def dense_logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits ``(N, 2, h, w)`` of the network slid over maps ``(N, 1, H, W)`` at stride 8.
+
+        Output (i, j) depends on cells ``8 i .. 8 i + 25`` (rows) and
+        ``8 j .. 8 j + 25`` (columns); :func:`dense_good_prob` aligns that view
+        with the fragments. Dropout is the identity in eval mode, where this is used.
+        """
+        return _dense_logits(x, self.dense_weights(), self.orientations)
+
+
+class QualityNet(DenseNet):
     """The seed's CNN: three conv/ReLU/max-pool blocks, FC 50 + ReLU + dropout 0.4, two outputs.
 
     Shapes for one 32 x 32 fragment (valid padding, all strides as in the seed)::
@@ -92,8 +120,6 @@ class QualityNet(nn.Module):
     """
 
     ARCHITECTURE = ARCHITECTURE
-    orientations = 1
-    quarter_turn_invariant = False
 
     def __init__(self, generator: torch.Generator | None = None) -> None:
         super().__init__()
@@ -133,15 +159,6 @@ class QualityNet(nn.Module):
         """The weights of the dense form: the three convolutions, then the FC layers as 1 x 1 convolutions."""
         convs = [(c.weight, c.bias) for c in self.features[0::3]]
         return convs + [(fc.weight[:, :, None, None], fc.bias) for fc in (self.fc, self.out)]
-
-    def dense_logits(self, x: torch.Tensor) -> torch.Tensor:
-        """Logits ``(N, 2, h, w)`` of the trunk slid over maps ``(N, 1, H, W)`` at stride 8.
-
-        Output (i, j) depends on cells ``8 i .. 8 i + 25`` (rows) and
-        ``8 j .. 8 j + 25`` (columns); :func:`dense_good_prob` aligns that view
-        with the fragments. Dropout is the identity in eval mode, where this is used.
-        """
-        return _dense_logits(x, self.dense_weights(), self.orientations)
 
 
 #: Orientations of :class:`QualityNetP4`'s feature maps: the four quarter turns.
@@ -196,7 +213,7 @@ class P4Conv(nn.Module):
         return weight, self.bias.repeat_interleave(ORIENTATIONS)
 
 
-class QualityNetP4(nn.Module):
+class QualityNetP4(DenseNet):
     """``quality-v1``: QualityNet's blocks as p4 group convolutions, so that a quarter turn changes nothing.
 
     The same three conv/ReLU/max-pool blocks, strides and 26-cell view as
@@ -217,7 +234,6 @@ class QualityNetP4(nn.Module):
 
     ARCHITECTURE = ARCHITECTURE_P4
     orientations = ORIENTATIONS
-    quarter_turn_invariant = True
 
     def __init__(self, generator: torch.Generator | None = None) -> None:
         super().__init__()
@@ -250,13 +266,9 @@ class QualityNetP4(nn.Module):
         out = (self.out.weight[:, :, None, None], self.out.bias)
         return [conv.expanded() for conv in self.convs] + [self.fc.expanded(), out]
 
-    def dense_logits(self, x: torch.Tensor) -> torch.Tensor:
-        """Logits ``(N, 2, h, w)`` slid over maps at stride 8, as :meth:`QualityNet.dense_logits`."""
-        return _dense_logits(x, self.dense_weights(), self.orientations)
-
 
 #: The architectures by model id: ``seed-v0`` is the seed's QualityNet, ``quality-v1`` its p4 form.
-NETS: dict[str, type[QualityNet] | type[QualityNetP4]] = {"seed-v0": QualityNet, "quality-v1": QualityNetP4}
+NETS: dict[str, type[DenseNet]] = {"seed-v0": QualityNet, "quality-v1": QualityNetP4}
 
 
 def _dropout(h: torch.Tensor, layer: nn.Dropout, training: bool, generator: torch.Generator | None):
@@ -327,7 +339,7 @@ def lattice_shape(
 
 @torch.no_grad()
 def dense_good_prob(
-    net: QualityNet | QualityNetP4,
+    net: DenseNet,
     prob: np.ndarray,
     *,
     tile_outputs: int = TILE_OUTPUTS,
@@ -373,7 +385,7 @@ def dense_good_prob(
 
 @torch.no_grad()
 def batched_good_prob(
-    net: QualityNet | QualityNetP4, fragments: np.ndarray, *, batch: int = 4096, device: str = "cpu"
+    net: DenseNet, fragments: np.ndarray, *, batch: int = 4096, device: str = "cpu"
 ) -> np.ndarray:
     """P(good) of fragments ``(N, 32, 32)`` given as occupancy probabilities, batch by batch."""
     net.eval()
