@@ -6,16 +6,17 @@ distance transform), as in the likelihood-field sensor model of Probabilistic
 Robotics (6.4). A pose's score is the mean field value under the scan's end
 points. The search tries every turn in a window and every whole-cell shift in
 a window around a prior pose (Olson's correlative matching), as Cartographer's
-local matcher does; :func:`correlative_search` gets the same best pose as the
-brute-force :func:`correlative_search_reference` with multi-level branch and
-bound over fields whose cells hold the maximum of the fine cells they cover
-(upper bounds, so no better pose is ever pruned). The winner is then
+local matcher does. Small windows are scored in full (:func:`exhaustive_search`);
+in large ones :func:`branch_and_bound_search` gets the same best pose with
+multi-level branch and bound over fields whose cells hold the maximum of the
+fine cells they cover (upper bounds, so no better pose is ever pruned). The winner is then
 refined off the lattice by Gauss-Newton on the bilinearly interpolated field,
 as Hector SLAM does. Points are ``(N, 2)`` arrays in the robot frame, metres.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -35,16 +36,26 @@ class LikelihoodField:
     """A score in [0, 1] per cell of an axis-aligned grid, highest on the walls.
 
     ``values`` is float32 ``(H, W)`` on ``spec`` (whose origin must not be turned).
+    ``counts`` is the same field in whole units of 1/:data:`FIELD_UNITS` (int32),
+    for the correlative search: sums of whole numbers are exact in any order, so a
+    search's scores, and so its choices, are the same bytes on every machine and
+    every run, whatever the SIMD path or the memory alignment numpy's float sums take.
+    Left out, it is computed from ``values``.
     """
 
     values: np.ndarray
     spec: GridSpec
+    counts: np.ndarray = dataclasses.field(default=None, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.values.shape != self.spec.shape:
             raise ValueError(f"field shape {self.values.shape} differs from its spec's {self.spec.shape}")
         if self.spec.origin.yaw != 0.0:
             raise ValueError(f"a likelihood field's grid must be axis-aligned, got {self.spec.origin=}")
+        if self.counts is None:
+            object.__setattr__(self, "counts", np.rint(self.values * FIELD_UNITS).astype(np.int32))
+        elif self.counts.shape != self.values.shape or self.counts.dtype != np.int32:
+            raise ValueError(f"counts must be int32 of shape {self.values.shape}, got {self.counts.dtype}")
 
     @classmethod
     def from_occupied(cls, occupied: np.ndarray, spec: GridSpec, sigma_m: float) -> LikelihoodField:
@@ -61,21 +72,15 @@ class LikelihoodField:
         d_cells = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         step_m = spec.resolution_m / DISTANCE_STEPS
         n = int(math.ceil(5 * sigma_m / step_m)) + 1  # beyond 5 sigma the field is 0 (< 4e-6)
-        table = [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)] + [0.0]
+        gauss = [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)]
+        table = np.array(gauss + [0.0], np.float32)
         if n < 255:  # steps fit a byte: OpenCV rounds (half to even, as np.rint), clips and looks up
             q = cv2.min(cv2.convertScaleAbs(d_cells, alpha=DISTANCE_STEPS), n)
-            return cls(cv2.LUT(q, np.array(table + [0.0] * (255 - n), np.float32)), spec)
+            table = np.concatenate([table, np.zeros(255 - n, np.float32)])
+            counts = np.rint(table * FIELD_UNITS).astype(np.int32)  # the counts of the values, looked up
+            return cls(cv2.LUT(q, table), spec, cv2.LUT(q, counts))
         q = np.minimum(np.rint(d_cells * DISTANCE_STEPS), n).astype(np.int32)
-        return cls(np.array(table, np.float32)[q], spec)
-
-    def counts(self) -> np.ndarray:
-        """The field in whole units of 1/:data:`FIELD_UNITS` (int32), for the correlative search.
-
-        Sums of whole numbers are exact in any order, so a search's scores, and so
-        its choices, are the same bytes on every machine and every run, whatever
-        the SIMD path or the memory alignment numpy's float sums take.
-        """
-        return np.rint(self.values * FIELD_UNITS).astype(np.int32)
+        return cls(table[q], spec)
 
     def cells(self, xy_m: np.ndarray) -> np.ndarray:
         """Continuous (row, col) coordinates of world points ``(..., 2)`` (cell centres at index + 0.5)."""
@@ -83,24 +88,29 @@ class LikelihoodField:
         r = self.spec.resolution_m
         return np.stack([(xy_m[..., 1] - oy) / r, (xy_m[..., 0] - ox) / r], axis=-1)
 
-    def sample(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bilinear field values at world points ``(N, 2)`` and their gradients ``(N, 2)`` per metre (x, y).
+    def sample(self, x_m: np.ndarray, y_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bilinear field values at world points ``(x_m, y_m)`` and the gradient's x and y parts, per metre.
 
         Points off the grid score 0 with a zero gradient.
         """
-        rc = self.cells(xy_m) - 0.5  # cell centres on the integer lattice
+        ox, oy, _ = self.spec.origin
+        res = self.spec.resolution_m
+        row = (y_m - oy) / res - 0.5  # cell centres on the integer lattice
+        col = (x_m - ox) / res - 0.5
+        r0, c0 = np.floor(row), np.floor(col)
+        fr, fc = row - r0, col - c0
+        r0, c0 = r0.astype(np.int64), c0.astype(np.int64)
         h, w = self.values.shape
-        r0, c0 = np.floor(rc[:, 0]).astype(np.int64), np.floor(rc[:, 1]).astype(np.int64)
-        fr, fc = rc[:, 0] - r0, rc[:, 1] - c0
         inside = (r0 >= 0) & (c0 >= 0) & (r0 < h - 1) & (c0 < w - 1)
-        r0, c0 = np.where(inside, r0, 0), np.where(inside, c0, 0)
-        v = self.values
-        v00, v01, v10, v11 = v[r0, c0], v[r0, c0 + 1], v[r0 + 1, c0], v[r0 + 1, c0 + 1]
-        val = (1 - fr) * ((1 - fc) * v00 + fc * v01) + fr * ((1 - fc) * v10 + fc * v11)
-        d_dc = (1 - fr) * (v01 - v00) + fr * (v11 - v10)
-        d_dr = (1 - fc) * (v10 - v00) + fc * (v11 - v01)
-        grad = np.stack([d_dc, d_dr], axis=-1) / self.spec.resolution_m  # (x, y) per metre
-        return np.where(inside, val, 0.0), np.where(inside[:, None], grad, 0.0)
+        at = np.where(inside, r0 * w + c0, 0)
+        v = self.values.ravel()
+        v00, v01, v10, v11 = v[at], v[at + 1], v[at + w], v[at + w + 1]
+        gr, gc = 1 - fr, 1 - fc
+        val = gr * (gc * v00 + fc * v01) + fr * (gc * v10 + fc * v11)
+        d_dc = gr * (v01 - v00) + fr * (v11 - v10)
+        d_dr = gc * (v10 - v00) + fc * (v11 - v01)
+        val, gx, gy = (np.where(inside, a, 0.0) for a in (val, d_dc / res, d_dr / res))
+        return val, gx, gy
 
 
 @dataclass(frozen=True)
@@ -118,25 +128,37 @@ def _turns(window_rad: float, step_rad: float) -> np.ndarray:
 
 def _lattice(
     field: LikelihoodField, points: np.ndarray, prior: Pose2, turns: np.ndarray, reach: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Each turn's points as integer cells of the zero-padded field at the prior shift: ``(T, N, 2)``.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each turn's points as integer cells ``(rows, cols)`` ``(T, N)`` of the field's counts, at the prior.
 
-    Returns the cells and the padded field. Shifting the pose by whole cells
-    shifts every index by the same, by at most ``reach`` each way; a point so
-    far off the field that a shift could leave the array is moved to a padding
-    cell from which every shift stays in the padding (it scores 0, as it would).
+    Returns the rows, the columns and the counts they index. Shifting the pose by
+    whole cells shifts every index by the same, by at most ``reach`` each way.
+    When some point comes that close to the field's edge, the counts are
+    zero-padded, and a point so far off that a shift could leave the padded
+    array is moved to a padding cell from which every shift stays in the padding
+    (it scores 0, as it would). Otherwise the counts are used as they are.
     """
     theta = prior.yaw + turns  # (T,)
     c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
     wx = prior.x + c * points[None, :, 0] - s * points[None, :, 1]  # (T, N)
     wy = prior.y + s * points[None, :, 0] + c * points[None, :, 1]
+    ox, oy, _ = field.spec.origin
+    res = field.spec.resolution_m
+    rows = np.floor((wy - oy) / res).astype(np.int64)  # the cells of LikelihoodField.cells
+    cols = np.floor((wx - ox) / res).astype(np.int64)
+    counts = field.counts
+    h, w = counts.shape
+    if rows.min() >= reach and cols.min() >= reach and rows.max() < h - reach and cols.max() < w - reach:
+        return rows, cols, counts
     pad = 2 * reach + 1
-    rc = np.floor(field.cells(np.stack([wx, wy], axis=-1))).astype(np.int64) + pad  # (T, N, 2)
-    padded = np.pad(field.counts(), pad)
+    rows += pad
+    cols += pad
+    padded = cv2.copyMakeBorder(counts, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0)
     h, w = padded.shape
-    far = (rc[..., 0] < reach) | (rc[..., 1] < reach) | (rc[..., 0] >= h - reach) | (rc[..., 1] >= w - reach)
-    rc[far] = reach
-    return rc, padded
+    far = (rows < reach) | (cols < reach) | (rows >= h - reach) | (cols >= w - reach)
+    rows[far] = reach
+    cols[far] = reach
+    return rows, cols, padded
 
 
 def _pose(prior: Pose2, turn: float, di: int, dj: int, res: float) -> Pose2:
@@ -160,7 +182,7 @@ def _motion_costs(motion_cost: float, n_points: int, k: int, n_turns: int) -> tu
     return shift, turn
 
 
-def correlative_search_reference(
+def exhaustive_search(
     field: LikelihoodField,
     points: np.ndarray,
     prior: Pose2,
@@ -170,21 +192,29 @@ def correlative_search_reference(
     turn_step_rad: float,
     motion_cost: float = 0.0,
 ) -> Match:
-    """Every turn and every whole-cell shift in the windows, scored in full (the reference)."""
+    """Every turn and every whole-cell shift in the windows, scored in full.
+
+    The reference that :func:`branch_and_bound_search` must agree with, and the
+    faster of the two in small windows. Each turn's points are flat indices into
+    the field's counts (:func:`_lattice`), and a shift adds one offset to all of
+    them, so every pose is one gather and one sum. Ties go to the first pose in (turn, row, column) order.
+    """
     res = field.spec.resolution_m
     k = int(math.floor(xy_window_m / res + 1e-9))
     turns = _turns(turn_window_rad, turn_step_rad)
-    rc, padded = _lattice(field, points, prior, turns, k)
+    rows, cols, counts = _lattice(field, points, prior, turns, k)
+    w = counts.shape[1]
     shifts = np.arange(-k, k + 1)
-    rows = rc[:, None, None, :, 0] + shifts[None, :, None, None]  # (T, S, 1, N)
-    cols = rc[:, None, None, :, 1] + shifts[None, None, :, None]  # (T, 1, S, N)
-    scores = padded[rows, cols].sum(axis=-1)  # (T, S, S)
+    offsets = (shifts[:, None] * w + shifts[None, :]).ravel()  # (S * S,), rows major
+    flat = rows * w + cols  # (T, N)
+    scores = counts.ravel()[flat[:, None, :] + offsets[None, :, None]].sum(axis=-1)  # (T, S * S)
     shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
-    cost = turn_cost[:, None, None] + shift_cost[None, :, None] + shift_cost[None, None, :]
-    t, i, j = np.unravel_index(int(np.argmax(scores - cost)), scores.shape)
+    cost = turn_cost[:, None] + (shift_cost[:, None] + shift_cost[None, :]).ravel()[None, :]
+    t, ij = np.unravel_index(int(np.argmax(scores - cost)), scores.shape)
+    i, j = divmod(int(ij), len(shifts))
     return Match(
         _pose(prior, float(turns[t]), int(shifts[i]), int(shifts[j]), res),
-        float(scores[t, i, j]) / (FIELD_UNITS * len(points)),
+        float(scores[t, ij]) / (FIELD_UNITS * len(points)),
     )
 
 
@@ -192,13 +222,13 @@ def correlative_search_reference(
 TOP_LEVEL = 4
 
 
-def _pyramid(padded: np.ndarray, levels: int) -> list[np.ndarray]:
-    """Per level ``l``, ``upper[l][r, c]`` = the maximum of ``padded[r : r + 2**l, c : c + 2**l]``.
+def _pyramid(counts: np.ndarray, levels: int) -> list[np.ndarray]:
+    """Per level ``l``, ``upper[l][r, c]`` = the maximum of ``counts[r : r + 2**l, c : c + 2**l]``.
 
     float32 holds the field's whole-number counts exactly (they are below 2**24);
     cells past the array's end count as 0.
     """
-    base = padded.astype(np.float32)
+    base = counts.astype(np.float32)
     return [base] + [
         cv2.dilate(
             base,
@@ -211,6 +241,19 @@ def _pyramid(padded: np.ndarray, levels: int) -> list[np.ndarray]:
     ]
 
 
+def window_poses(
+    resolution_m: float, xy_window_m: float, turn_window_rad: float, turn_step_rad: float
+) -> int:
+    """How many poses a search window holds: its turns times its whole-cell shifts."""
+    k = int(math.floor(xy_window_m / resolution_m + 1e-9))
+    return len(_turns(turn_window_rad, turn_step_rad)) * (2 * k + 1) ** 2
+
+
+#: Windows of at most this many (pose, point) pairs are searched exhaustively: below it, branch and
+#: bound's fixed costs (its pyramid of fields, a gather per level) outweigh what it prunes.
+EXHAUSTIVE_MAX_PAIRS = 500_000
+
+
 def correlative_search(
     field: LikelihoodField,
     points: np.ndarray,
@@ -221,7 +264,35 @@ def correlative_search(
     turn_step_rad: float,
     motion_cost: float = 0.0,
 ) -> Match:
-    """The best turn and whole-cell shift in the windows, by branch and bound (same result as the reference).
+    """The best turn and whole-cell shift in the windows: :func:`exhaustive_search`'s pose and score.
+
+    Small windows (the front end's) are searched exhaustively and large ones (a
+    loop closure's) by :func:`branch_and_bound_search`; both give the same match.
+    """
+    poses = window_poses(field.spec.resolution_m, xy_window_m, turn_window_rad, turn_step_rad)
+    search = exhaustive_search if poses * len(points) <= EXHAUSTIVE_MAX_PAIRS else branch_and_bound_search
+    return search(
+        field,
+        points,
+        prior,
+        xy_window_m=xy_window_m,
+        turn_window_rad=turn_window_rad,
+        turn_step_rad=turn_step_rad,
+        motion_cost=motion_cost,
+    )
+
+
+def branch_and_bound_search(
+    field: LikelihoodField,
+    points: np.ndarray,
+    prior: Pose2,
+    *,
+    xy_window_m: float,
+    turn_window_rad: float,
+    turn_step_rad: float,
+    motion_cost: float = 0.0,
+) -> Match:
+    """The best turn and whole-cell shift in the windows, by branch and bound (the same as exhaustive).
 
     Multi-level branch and bound, as in Cartographer's loop closure (Hess et al.
     2016), swept a level at a time so that each level is one vectorised
@@ -230,7 +301,7 @@ def correlative_search(
     shifts (:func:`_pyramid`), so it is never below any shift in it. A greedy
     descent from the best node of each level gives a real score to prune
     against; a node survives only if its bound beats the best score found, or
-    ties it and could hold a pose earlier in the reference's order (turn, row,
+    ties it and could hold a pose earlier in the exhaustive search's order (turn, row,
     column), which is how ties are broken. With a ``motion_cost``
     (:func:`_motion_costs`) a pose's value is its score less its cost, and a
     node's bound less the smallest cost of any pose in it.
@@ -240,9 +311,8 @@ def correlative_search(
     n_side = 2 * k + 1
     levels = min(max(0, (n_side - 1).bit_length() - 2), TOP_LEVEL)  # top blocks: a quarter of a side at most
     turns = _turns(turn_window_rad, turn_step_rad)
-    rc, padded = _lattice(field, points, prior, turns, k + (1 << levels))
-    upper = _pyramid(padded, levels)
-    rows, cols = rc[..., 0], rc[..., 1]  # (T, N)
+    rows, cols, counts = _lattice(field, points, prior, turns, k + (1 << levels))
+    upper = _pyramid(counts, levels)
     shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
 
     def least_cost(level: int, first: np.ndarray) -> np.ndarray:
@@ -255,7 +325,7 @@ def correlative_search(
         return raw - turn_cost[t] - least_cost(level, i) - least_cost(level, j)
 
     def key(t: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        return (t * n_side + (i + k)) * n_side + (j + k)  # the first pose of a node, in the reference's order
+        return (t * n_side + (i + k)) * n_side + (j + k)  # a node's first pose, in the exhaustive order
 
     def children(level: int, t: np.ndarray, i: np.ndarray, j: np.ndarray):
         h = 1 << (level - 1)
@@ -313,20 +383,19 @@ def refine(
     step stays put instead of following the field's noise.
     """
 
-    def score_at(pose: Pose2) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    px, py = points[:, 0].copy(), points[:, 1].copy()
+
+    def score_at(pose: Pose2) -> tuple[float, np.ndarray, np.ndarray]:
+        """The mean field under the points at ``pose``, the values, and their Jacobian in (x, y, θ)."""
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        xy = np.stack(
-            [pose.x + c * points[:, 0] - s * points[:, 1], pose.y + s * points[:, 0] + c * points[:, 1]], -1
-        )
-        val, grad = field.sample(xy)
-        d_theta = np.stack([-s * points[:, 0] - c * points[:, 1], c * points[:, 0] - s * points[:, 1]], -1)
-        return math.fsum(val) / len(val), val, grad, d_theta  # fsum: exact, so the same on every machine
+        val, gx, gy = field.sample(pose.x + c * px - s * py, pose.y + s * px + c * py)
+        d_theta = gx * (-s * px - c * py) + gy * (c * px - s * py)
+        return math.fsum(val) / len(val), val, np.column_stack([gx, gy, d_theta])  # fsum: exact everywhere
 
     best = start
-    best_score, val, grad, d_theta = score_at(start)
+    best_score, val, jac = score_at(start)
     pose = start
     for _ in range(iterations):
-        jac = np.column_stack([grad[:, 0], grad[:, 1], (grad * d_theta).sum(axis=1)])  # d F / d (x, y, θ)
         hess = jac.T @ jac + (1e-6 + prior_weight * len(points)) * np.eye(3)
         pull = (
             prior_weight * len(points) * np.array([pose.x - start.x, pose.y - start.y, pose.yaw - start.yaw])
@@ -337,7 +406,7 @@ def refine(
         pose = Pose2(
             pose.x + step[0], pose.y + step[1], float(math.remainder(pose.yaw + step[2], 2 * math.pi))
         )
-        score, val, grad, d_theta = score_at(pose)
+        score, val, jac = score_at(pose)
         if score <= best_score:
             break
         best, best_score = pose, score

@@ -122,7 +122,7 @@ class RasterCaster:
         self.radii = laser.range_min_m + self.step_m * (np.arange(n) + 1)
         # The hit lies between the previous sample and this one: report the middle.
         self._ranges = np.where(self.radii < laser.range_max_m, self.radii - 0.5 * self.step_m, np.inf)
-        self._band_edges = [0] + [int(np.searchsorted(self.radii, d)) for d in (1.5, 3.5)] + [n]
+        edges = [0] + [int(np.searchsorted(self.radii, d)) for d in (1.5, 3.5)] + [n]
         # Distance (cells) from each cell's centre to the nearest occupied cell's centre. A sample
         # at radius r lands in a cell whose centre lies within r + sqrt(2) cells of the sensor
         # cell's centre, so the samples with r < clearance - sqrt(2) are free and need no look.
@@ -133,9 +133,13 @@ class RasterCaster:
         phi = np.arange(self._n_dir) * (2 * math.pi / self._n_dir)
         rr = self.radii / spec.resolution_m
         # (directions, samples, 2): x and y offsets in cells, interleaved as cv2.remap's CV_32FC2 map.
-        self._offsets = np.stack(
+        offsets = np.stack(
             [np.cos(phi)[:, None] * rr[None, :], np.sin(phi)[:, None] * rr[None, :]], axis=-1
         ).astype(np.float32)
+        # Bands of samples, near ones first, each band's offsets contiguous (a gather of whole rows).
+        self._bands = [
+            (a, b, np.ascontiguousarray(offsets[:, a:b])) for a, b in zip(edges[:-1], edges[1:], strict=True)
+        ]
 
     def cast(self, pose: Pose2, angles_rad: np.ndarray, discs: np.ndarray | None = None) -> np.ndarray:
         """Ranges ``(B,)`` for beams at ``angles_rad`` (robot frame) from ``pose`` (``inf`` = no return).
@@ -177,11 +181,11 @@ class RasterCaster:
         out = np.full(idx.size, np.inf)
         active = np.arange(idx.size)
         # Near samples first; only beams still without a hit go on to the next band of ranges.
-        for a, b in zip(self._band_edges[:-1], self._band_edges[1:], strict=True):
-            a = max(a, first_sample)
+        for a0, b, band in self._bands:
+            a = max(a0, first_sample)
             if a >= b:
                 continue
-            xy = self._offsets[idx[active], a:b]
+            xy = np.take(band, idx[active], axis=0)[:, a - a0 :]  # a strided view: cv2 reads it as it is
             xy_c = xy.view(np.complex64)[..., 0]  # (beams, samples)
             xy_c += shift[active] if n_scans > 1 else shift
             hits = cv2.remap(

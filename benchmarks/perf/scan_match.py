@@ -1,10 +1,12 @@
-"""Correlative scan matching: branch and bound against the brute-force search of the same window.
+"""Correlative scan matching: branch and bound against the exhaustive search of the same window.
 
 ``python -m benchmarks.perf.scan_match --json``. A scan of the office world
 (360 beams, cast with the raster laser from a start pose, thinned to 120 points as
 the SLAM does) is searched for about a prior 0.25 m and 6° off, in the windows of
 :class:`mapping.slam.SlamConfig`'s defaults (the front end's and the loop closure's), on the
 likelihood field of the map made from that scan. Both searches must return the same pose.
+Each window also reports which of the two :func:`mapping.scan_match.correlative_search`
+uses there (the exhaustive one in small windows) and its time.
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ import numpy as np
 
 from benchmarks.perf.common import best_time_s, parser, report
 from mapping import GridSpec, OccupancyGrid, Pose2, integrate_scan
-from mapping.scan_match import LikelihoodField, correlative_search, correlative_search_reference
+from mapping.scan_match import (
+    EXHAUSTIVE_MAX_PAIRS,
+    LikelihoodField,
+    branch_and_bound_search,
+    correlative_search,
+    exhaustive_search,
+    window_poses,
+)
 from mapping.slam import SlamConfig
 from sim import LaserConfig, RasterCaster, make_world, sample_starts
 
@@ -51,19 +60,28 @@ def main() -> None:
     }
     rows = {}
     for name, w in windows.items():
-        fast = correlative_search(field, points, prior, **w)
-        ref = correlative_search_reference(field, points, prior, **w)
-        assert fast.pose == ref.pose, (name, fast, ref)
-        t_ref = best_time_s(
-            lambda w=w: correlative_search_reference(field, points, prior, **w), repeat=args.repeat
+        searches = {"ref": exhaustive_search, "fast": branch_and_bound_search, "used": correlative_search}
+        found = {key: search(field, points, prior, **w) for key, search in searches.items()}
+        assert found["fast"] == found["ref"] == found["used"], (name, found)
+        t_ref, t_fast, t_used = (
+            best_time_s(lambda s=s, w=w: s(field, points, prior, **w), repeat=args.repeat)
+            for s in searches.values()
         )
-        t_fast = best_time_s(lambda w=w: correlative_search(field, points, prior, **w), repeat=args.repeat)
-        rows[name] = {"baseline_s": t_ref, "fast_s": t_fast, "ratio": t_ref / t_fast, "same_pose": True}
+        poses = window_poses(spec.resolution_m, w["xy_window_m"], w["turn_window_rad"], w["turn_step_rad"])
+        rows[name] = {
+            "poses": poses,
+            "baseline_s": t_ref,
+            "fast_s": t_fast,
+            "ratio": t_ref / t_fast,
+            "same_pose": True,
+            "used": "exhaustive" if poses * len(points) <= EXHAUSTIVE_MAX_PAIRS else "branch_and_bound",
+            "used_s": t_used,
+        }
     report(
         {
             "benchmark": "scan_match",
             "points": len(points),
-            "baseline": "correlative_search_reference (every pose of the window)",
+            "baseline": "exhaustive_search (every pose of the window); fast: branch_and_bound_search",
             "windows": rows,
             "ratio": min(r["ratio"] for r in rows.values()),
             "target_ratio": 10,

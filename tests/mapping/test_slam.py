@@ -11,7 +11,13 @@ import pytest
 from mapping import ConfigError, GridSpec, MapFormatError, MapValueError, OccupancyGrid, Pose2, integrate_scan
 from mapping.carmen import read_carmen, read_relations, relation_errors
 from mapping.pose_graph import Edge, optimise, relative
-from mapping.scan_match import LikelihoodField, correlative_search, correlative_search_reference, refine
+from mapping.scan_match import (
+    LikelihoodField,
+    branch_and_bound_search,
+    correlative_search,
+    exhaustive_search,
+    refine,
+)
 from mapping.slam import Slam, SlamConfig
 from sim import LaserConfig, build_space, cast_reference, make_world, sample_starts
 from tests.conftest import REPO
@@ -46,9 +52,37 @@ def test_branch_and_bound_finds_the_reference_best_pose(seed):
                 turn_step_rad=math.radians(1),
                 motion_cost=cost,
             )
-            ref = correlative_search_reference(field, points, prior, **kw)
-            fast = correlative_search(field, points, prior, **kw)
+            ref = exhaustive_search(field, points, prior, **kw)
+            fast = branch_and_bound_search(field, points, prior, **kw)
             assert fast.pose == ref.pose and fast.score == ref.score
+            chosen = correlative_search(field, points, prior, **kw)
+            assert chosen.pose == ref.pose and chosen.score == ref.score
+
+
+@pytest.mark.parametrize("search", [exhaustive_search, branch_and_bound_search])
+def test_a_search_near_the_fields_edge_matches_the_same_search_with_room_around(search):
+    """Scans that a shift could take off the field are searched on zero-padded counts, the others on
+    the counts as they are: the field embedded in a wide margin of zeros gives the same matches."""
+    rng = np.random.default_rng(7)
+    n = 120
+    occ = np.zeros((n, n), bool)
+    occ[[2, n - 3], :] = occ[:, [2, n - 3]] = True  # walls along every edge
+    occ[40, 20:100] = occ[20:90, 70] = True
+    field = LikelihoodField.from_occupied(occ, GridSpec((n, n), 0.05), 0.08)
+    margin = 200
+    wide_spec = GridSpec((n + 2 * margin,) * 2, 0.05, Pose2(-margin * 0.05, -margin * 0.05, 0.0))
+    wide = LikelihoodField(np.pad(field.values, margin), wide_spec)
+    kw = dict(
+        xy_window_m=0.6, turn_window_rad=math.radians(4), turn_step_rad=math.radians(1), motion_cost=0.02
+    )
+    for radius_m in (1.0, 2.9, 4.0):  # inside, within a shift of the edge, partly off the field
+        angle = rng.uniform(-math.pi, math.pi, 60)
+        r = radius_m * np.sqrt(rng.uniform(0.2, 1.0, 60))
+        points = np.stack([r * np.cos(angle), r * np.sin(angle)], -1)
+        prior = Pose2(3.0, 3.0, float(rng.uniform(-math.pi, math.pi)))
+        tight, roomy = search(field, points, prior, **kw), search(wide, points, prior, **kw)
+        assert tight.pose == roomy.pose and tight.score == roomy.score
+        assert tight.score > 0
 
 
 def _corridor(n_cols: int = 400) -> tuple[LikelihoodField, np.ndarray]:
