@@ -12,6 +12,7 @@ obstacle ahead.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -135,21 +136,32 @@ class FrontierExplorer(ReactiveMixin):
             start[rs, cs] = near
         else:
             return []
-        dist = wavefront(start, trav)
         nbr_unknown = cv2.dilate(unknown.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        frontier = trav & nbr_unknown & (dist >= 0)
+        frontier = trav & nbr_unknown & _reachable(start, trav)
         if not frontier.any():
             self.done = True
             return []
         n, lab, stats, _ = cv2.connectedComponentsWithStats(frontier.astype(np.uint8), connectivity=8)
         sizes = stats[:, cv2.CC_STAT_AREA]
         rc = np.argwhere(frontier)
-        d = dist[frontier].astype(np.float64)
-        size = sizes[lab[frontier]].astype(np.float64)
+        bonus = 2.0 * np.minimum(sizes[lab[frontier]].astype(np.float64), 10)
         # Prefer near and large frontiers; a little noise keeps robots from ties and repeats.
-        cost = d - 2.0 * np.minimum(size, 10) + self.rng.uniform(0, 3.0, len(d))
-        cost[d < 2] += 1e3  # the one under the robot tells nothing new
-        gr, gc = rc[int(np.argmin(cost))]
+        jitter = self.rng.uniform(0, 3.0, len(rc))
+
+        def cost(dist: np.ndarray) -> np.ndarray:
+            """The reached frontier cells' costs; the others' (still -1 in ``dist``) are infinite."""
+            d = dist[rc[:, 0], rc[:, 1]].astype(np.float64)
+            c = d - bonus + jitter
+            c[d < 2] += 1e3  # the one under the robot tells nothing new
+            return np.where(d >= 0, c, np.inf)
+
+        def settled(ring: int, dist: np.ndarray) -> bool:
+            """Whether no cell beyond ``ring`` can cost less than the best reached (they cost > ring - 20)."""
+            return bool(cost(dist).min() < ring + 1 - 2.0 * 10)
+
+        dist = wavefront(start, trav, settled=settled)
+        cost_all = cost(dist)
+        gr, gc = rc[int(np.argmin(cost_all))]
         cells = np.array(backtrack(dist, int(gr), int(gc)), np.float64) + (ra, ca)
         pts = spec.cell_to_world((cells + 0.5) * f)
         return [(float(x), float(y)) for x, y in pts[::2]] + [(float(pts[-1][0]), float(pts[-1][1]))]
@@ -245,8 +257,18 @@ def _block_counts(mask: np.ndarray, f: int) -> np.ndarray:
     return out
 
 
-def wavefront(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
-    """Breadth-first (8-neighbour) step counts from ``start`` over ``passable``; -1 where unreachable."""
+def wavefront(
+    start: np.ndarray,
+    passable: np.ndarray,
+    *,
+    settled: Callable[[int, np.ndarray], bool] | None = None,
+    check_every: int = 4,
+) -> np.ndarray:
+    """Breadth-first (8-neighbour) step counts from ``start`` over ``passable``; -1 where unreachable.
+
+    ``settled(ring, dist)``, asked every ``check_every`` rings, may stop the search
+    after ring ``ring``: the cells further out then stay -1 too.
+    """
     dist = np.full(start.shape, -1, np.int32)
     cur = (start & passable).astype(np.uint8)
     todo = passable.astype(np.uint8)  # passable and not reached yet
@@ -254,10 +276,21 @@ def wavefront(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
     d = 0
     while cv2.countNonZero(cur):
         dist[cur.view(bool)] = d
+        if settled is not None and d % check_every == check_every - 1 and settled(d, dist):
+            break
         cv2.subtract(todo, cur, dst=todo)
         cur = cv2.bitwise_and(cv2.dilate(cur, k), todo)
         d += 1
     return dist
+
+
+def _reachable(start: np.ndarray, passable: np.ndarray) -> np.ndarray:
+    """The cells of ``passable`` 8-connected to a passable ``start`` cell: those :func:`wavefront` reaches."""
+    _, labels = cv2.connectedComponents(passable.astype(np.uint8), connectivity=8)
+    keep = np.zeros(labels.max() + 1, bool)
+    keep[labels[start & passable]] = True
+    keep[0] = False  # the background: not passable
+    return keep[labels]
 
 
 def backtrack(dist: np.ndarray, r: int, c: int) -> list[tuple[int, int]]:

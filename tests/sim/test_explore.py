@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mapping import GridSpec, Pose2
-from sim import FrontierExplorer, SimConfig, run_simulation
+from sim import FrontierExplorer, SimConfig, explore, run_simulation
 from sim.explore import PLAN_CELL_M, _planning_window
 
 
@@ -60,3 +60,31 @@ def test_planning_window_holds_the_known_blocks_and_a_margin(explored):
     assert ca < cols.min() // f and cb - 1 > cols.max() // f
     assert ra == 0 and ca <= cell[1] - 2 < cell[1] + 2 < cb  # and the robot's reach
     assert cb - ca < lo.shape[1] // f - 2  # and no more: it crops
+
+
+def test_the_wavefront_stops_early_only_where_the_plan_stays_the_same(monkeypatch):
+    """The planner stops its wavefront once no frontier further out can win: plans and random draws
+    equal those of the full wavefront, on maps and poses from a run and its robots' own maps."""
+    res = run_simulation(
+        SimConfig(world="office-v0", robot_count=3, duration_s=30.0, noise_levels=(0.1, 0.4, 0.7), seed=9)
+    )
+    cases = [(r.map, Pose2(*r.trajectory.est[k])) for r in res.robots for k in (0, 150, -1)]
+    early_stops = [0]
+    full = explore.wavefront
+
+    def counting(start, passable, *, settled=None, check_every=4):
+        out = full(start, passable, settled=settled, check_every=check_every)
+        early_stops[0] += bool(((out < 0) & explore._reachable(start, passable)).any())
+        return out
+
+    def plans(wavefront):
+        monkeypatch.setattr(explore, "wavefront", wavefront)
+        out = []
+        for grid, est in cases:
+            ex = FrontierExplorer(np.random.default_rng(2), 0.15)
+            out.append((ex.plan(est, grid.logodds, grid.spec), ex.done, ex.rng.random()))
+        return out
+
+    stopping = plans(counting)
+    assert early_stops[0] >= 3  # the stop does stop (cells it could reach are left out)
+    assert stopping == plans(lambda start, passable, **_: full(start, passable))
