@@ -55,7 +55,9 @@ class LikelihoodField:
         if self.counts is None:
             object.__setattr__(self, "counts", np.rint(self.values * FIELD_UNITS).astype(np.int32))
         elif self.counts.shape != self.values.shape or self.counts.dtype != np.int32:
-            raise ValueError(f"counts must be int32 of shape {self.values.shape}, got {self.counts.dtype}")
+            raise ValueError(
+                f"counts must be int32 {self.values.shape}, got {self.counts.dtype} {self.counts.shape}"
+            )
 
     @classmethod
     def from_occupied(cls, occupied: np.ndarray, spec: GridSpec, sigma_m: float) -> LikelihoodField:
@@ -81,12 +83,6 @@ class LikelihoodField:
             return cls(cv2.LUT(q, table), spec, cv2.LUT(q, counts))
         q = np.minimum(np.rint(d_cells * DISTANCE_STEPS), n).astype(np.int32)
         return cls(table[q], spec)
-
-    def cells(self, xy_m: np.ndarray) -> np.ndarray:
-        """Continuous (row, col) coordinates of world points ``(..., 2)`` (cell centres at index + 0.5)."""
-        ox, oy, _ = self.spec.origin
-        r = self.spec.resolution_m
-        return np.stack([(xy_m[..., 1] - oy) / r, (xy_m[..., 0] - ox) / r], axis=-1)
 
     def sample(self, x_m: np.ndarray, y_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bilinear field values at world points ``(x_m, y_m)`` and the gradient's x and y parts, per metre.
@@ -144,7 +140,7 @@ def _lattice(
     wy = prior.y + s * points[None, :, 0] + c * points[None, :, 1]
     ox, oy, _ = field.spec.origin
     res = field.spec.resolution_m
-    rows = np.floor((wy - oy) / res).astype(np.int64)  # the cells of LikelihoodField.cells
+    rows = np.floor((wy - oy) / res).astype(np.int64)  # cell (r, c) spans [c, c + 1) x [r, r + 1) cells
     cols = np.floor((wx - ox) / res).astype(np.int64)
     counts = field.counts
     h, w = counts.shape

@@ -22,6 +22,8 @@ from mapping import GridSpec, Pose2, wrap_angle
 PLAN_CELL_M = 0.2
 #: The robot starts planning from traversable blocks within this many of its own.
 _START_REACH = 3
+#: A frontier cell's cost is its wavefront distance less this weight times its frontier's size, capped.
+_SIZE_WEIGHT, _SIZE_CAP = 2.0, 10
 _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
@@ -144,20 +146,20 @@ class FrontierExplorer(ReactiveMixin):
         n, lab, stats, _ = cv2.connectedComponentsWithStats(frontier.astype(np.uint8), connectivity=8)
         sizes = stats[:, cv2.CC_STAT_AREA]
         rc = np.argwhere(frontier)
-        bonus = 2.0 * np.minimum(sizes[lab[frontier]].astype(np.float64), 10)
         # Prefer near and large frontiers; a little noise keeps robots from ties and repeats.
-        jitter = self.rng.uniform(0, 3.0, len(rc))
+        bonus = _SIZE_WEIGHT * np.minimum(sizes[lab[frontier]].astype(np.float64), _SIZE_CAP)
+        noise = self.rng.uniform(0, 3.0, len(rc))
 
         def cost(dist: np.ndarray) -> np.ndarray:
             """The reached frontier cells' costs; the others' (still -1 in ``dist``) are infinite."""
             d = dist[rc[:, 0], rc[:, 1]].astype(np.float64)
-            c = d - bonus + jitter
+            c = d - bonus + noise
             c[d < 2] += 1e3  # the one under the robot tells nothing new
             return np.where(d >= 0, c, np.inf)
 
         def settled(ring: int, dist: np.ndarray) -> bool:
-            """Whether no cell beyond ``ring`` can cost less than the best reached (they cost > ring - 20)."""
-            return bool(cost(dist).min() < ring + 1 - 2.0 * 10)
+            """Whether a reached cell beats every cell beyond ``ring`` (they cost ring + 1 - 20 or more)."""
+            return bool(cost(dist).min() < ring + 1 - _SIZE_WEIGHT * _SIZE_CAP)
 
         dist = wavefront(start, trav, settled=settled)
         cost_all = cost(dist)
