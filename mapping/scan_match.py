@@ -178,6 +178,10 @@ def _motion_costs(motion_cost: float, n_points: int, k: int, n_turns: int) -> tu
     return shift, turn
 
 
+#: The exhaustive search gathers at most about this many cells at once (so a wide window stays in memory).
+_GATHER_CHUNK = 1 << 20
+
+
 def exhaustive_search(
     field: LikelihoodField,
     points: np.ndarray,
@@ -203,7 +207,14 @@ def exhaustive_search(
     shifts = np.arange(-k, k + 1)
     offsets = (shifts[:, None] * w + shifts[None, :]).ravel()  # (S * S,), rows major
     flat = rows * w + cols  # (T, N)
-    scores = counts.ravel()[flat[:, None, :] + offsets[None, :, None]].sum(axis=-1)  # (T, S * S)
+    cells = counts.ravel()
+    per_turn = max(1, _GATHER_CHUNK // (len(offsets) * max(len(points), 1)))  # turns per gather
+    scores = np.concatenate(
+        [
+            cells[flat[t : t + per_turn, None, :] + offsets[None, :, None]].sum(axis=-1)  # (turns, S * S)
+            for t in range(0, len(turns), per_turn)
+        ]
+    )
     shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
     cost = turn_cost[:, None] + (shift_cost[:, None] + shift_cost[None, :]).ravel()[None, :]
     t, ij = np.unravel_index(int(np.argmax(scores - cost)), scores.shape)
