@@ -197,7 +197,8 @@ def exhaustive_search(
     The reference that :func:`branch_and_bound_search` must agree with, and the
     faster of the two in small windows. Each turn's points are flat indices into
     the field's counts (:func:`_lattice`), and a shift adds one offset to all of
-    them, so every pose is one gather and one sum. Ties go to the first pose in (turn, row, column) order.
+    them, so a window is one gather and one sum (a few, in a wide one). Ties go to the
+    first pose in (turn, row, column) order.
     """
     res = field.spec.resolution_m
     k = int(math.floor(xy_window_m / res + 1e-9))
@@ -208,13 +209,13 @@ def exhaustive_search(
     offsets = (shifts[:, None] * w + shifts[None, :]).ravel()  # (S * S,), rows major
     flat = rows * w + cols  # (T, N)
     cells = counts.ravel()
-    per_turn = max(1, _GATHER_CHUNK // (len(offsets) * max(len(points), 1)))  # turns per gather
+    turns_per_gather = max(1, _GATHER_CHUNK // (len(offsets) * max(len(points), 1)))
     scores = np.concatenate(
         [
-            cells[flat[t : t + per_turn, None, :] + offsets[None, :, None]].sum(axis=-1)  # (turns, S * S)
-            for t in range(0, len(turns), per_turn)
+            cells[flat[t : t + turns_per_gather, None, :] + offsets[None, :, None]].sum(axis=-1)
+            for t in range(0, len(turns), turns_per_gather)
         ]
-    )
+    )  # (T, S * S)
     shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
     cost = turn_cost[:, None] + (shift_cost[:, None] + shift_cost[None, :]).ravel()[None, :]
     t, ij = np.unravel_index(int(np.argmax(scores - cost)), scores.shape)
