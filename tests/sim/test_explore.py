@@ -63,8 +63,8 @@ def test_planning_window_holds_the_known_blocks_and_a_margin(explored):
 
 
 def test_the_wavefront_stops_early_only_where_the_plan_stays_the_same(monkeypatch):
-    """The planner stops its wavefront once no frontier further out can win: plans and random draws
-    equal those of the full wavefront, on maps and poses from a run and its robots' own maps."""
+    """The planner stops its wavefront once no frontier further out can win: its plans and random
+    draws equal those with the full wavefront, on three robots' own maps at three poses each."""
     res = run_simulation(
         SimConfig(world="office-v0", robot_count=3, duration_s=30.0, noise_levels=(0.1, 0.4, 0.7), seed=9)
     )
