@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -262,6 +263,15 @@ def window_poses(
 EXHAUSTIVE_MAX_PAIRS = 500_000
 
 
+def chosen_search(
+    resolution_m: float, n_points: int, xy_window_m: float, turn_window_rad: float, turn_step_rad: float
+) -> Callable[..., Match]:
+    """The search :func:`correlative_search` uses for a window: exhaustive up to
+    :data:`EXHAUSTIVE_MAX_PAIRS` (pose, point) pairs, branch and bound beyond."""
+    poses = window_poses(resolution_m, xy_window_m, turn_window_rad, turn_step_rad)
+    return exhaustive_search if poses * n_points <= EXHAUSTIVE_MAX_PAIRS else branch_and_bound_search
+
+
 def correlative_search(
     field: LikelihoodField,
     points: np.ndarray,
@@ -277,8 +287,7 @@ def correlative_search(
     Small windows (the front end's) are searched exhaustively and large ones (a
     loop closure's) by :func:`branch_and_bound_search`; both give the same match.
     """
-    poses = window_poses(field.spec.resolution_m, xy_window_m, turn_window_rad, turn_step_rad)
-    search = exhaustive_search if poses * len(points) <= EXHAUSTIVE_MAX_PAIRS else branch_and_bound_search
+    search = chosen_search(field.spec.resolution_m, len(points), xy_window_m, turn_window_rad, turn_step_rad)
     return search(
         field,
         points,

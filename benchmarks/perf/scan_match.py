@@ -18,9 +18,9 @@ import numpy as np
 from benchmarks.perf.common import best_time_s, parser, report
 from mapping import GridSpec, OccupancyGrid, Pose2, integrate_scan
 from mapping.scan_match import (
-    EXHAUSTIVE_MAX_PAIRS,
     LikelihoodField,
     branch_and_bound_search,
+    chosen_search,
     correlative_search,
     exhaustive_search,
     window_poses,
@@ -67,14 +67,15 @@ def main() -> None:
             best_time_s(lambda s=s, w=w: s(field, points, prior, **w), repeat=args.repeat)
             for s in searches.values()
         )
-        poses = window_poses(spec.resolution_m, w["xy_window_m"], w["turn_window_rad"], w["turn_step_rad"])
+        window = (w["xy_window_m"], w["turn_window_rad"], w["turn_step_rad"])
+        poses = window_poses(spec.resolution_m, *window)
         rows[name] = {
             "poses": poses,
             "baseline_s": t_ref,
             "fast_s": t_fast,
             "ratio": t_ref / t_fast,
             "same_pose": True,
-            "used": "exhaustive" if poses * len(points) <= EXHAUSTIVE_MAX_PAIRS else "branch_and_bound",
+            "used": chosen_search(spec.resolution_m, len(points), *window).__name__,
             "used_s": t_used,
         }
     report(
