@@ -17,6 +17,7 @@ from merge.align import (
     estimate,
     estimate_features,
     estimate_sweep,
+    min_confidence_for,
     verify,
 )
 from merge.consistency import Pair, Placement, place_consistently
@@ -56,6 +57,7 @@ __all__ = [
     "get_rule",
     "merge_aligned",
     "merge_maps",
+    "min_confidence_for",
     "place",
     "place_consistently",
     "read_transforms",

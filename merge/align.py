@@ -15,21 +15,26 @@ of the YAML origins). The estimators:
   occupied cells. Unlike features, walls drawn at slightly different
   thickness or with different noise by different SLAM systems still
   correlate, which is where feature matching fails.
-* ``sweep-v1`` (the default): the same search made several times faster
-  (:data:`SWEEPS` says how), chiefly by sweeping only the rotations that the
-  walls' orientations allow.
+* ``sweep-v1``: the same search made several times faster (:data:`SWEEPS`
+  says how), chiefly by sweeping only the rotations that the walls'
+  orientations allow.
+* ``sweep-v2`` (the default): ``sweep-v1`` that keeps several translations per
+  rotation, so that the true shift survives among repeated structure, and
+  ranks its candidates with conflicting walls weighing more than agreeing ones.
 
 Whatever found the pose, :func:`verify` judges it the same way: how many of
 the walls in the overlap agree, how much of the maps the overlap holds, how
 well the walls pin the pose down, and how well another, different pose
 explains the maps. The ``confidence`` is a logistic model of those, fitted on
-a labelled set of map pairs (:class:`ConfidenceModel`); below a threshold
+a labelled set of map pairs (:class:`ConfidenceModel`, one version per
+estimator: :data:`ESTIMATOR_CONFIDENCE`); below the model's threshold
 :func:`check_confidence` raises :class:`AlignmentRefused` (exit code 3),
 because a silently wrong merge is the worst outcome.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -53,9 +58,8 @@ from mapping import (
 )
 from merge.plugins import ESTIMATOR_GROUP, load_plugin
 
-#: Refuse alignments whose confidence is below this: the smallest threshold that accepts no wrong
-#: alignment on the calibration part of the labelled set (``gridmerge eval align``, docs/merge.md).
-DEFAULT_MIN_CONFIDENCE = 0.72
+#: The estimator ``gridmerge align`` and ``merge --estimate`` use unless told otherwise.
+DEFAULT_ESTIMATOR = "sweep-v2"
 #: Maps with fewer occupied cells than this are refused: too little wall to align on.
 MIN_WALL_CELLS = 20
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
@@ -79,11 +83,17 @@ class ConfidenceModel:
 
     Fitted on the calibration part of the labelled set by ``gridmerge eval
     align``, which reports it beside the shipped one; a hand-set formula would
-    say nothing about how often an accepted alignment is wrong.
+    say nothing about how often an accepted alignment is wrong. ``threshold``:
+    the smallest confidence that accepts no wrong alignment of the calibration
+    part, below which alignments are refused by default. ``inlier_prior``: the
+    pseudo-count of agreeing and of disagreeing walls the inlier ratio starts
+    from (:func:`confidence_features`).
     """
 
     intercept: float
     weights: tuple[float, ...]
+    threshold: float
+    inlier_prior: float = 0.0
 
     def __post_init__(self) -> None:
         if len(self.weights) != len(CONFIDENCE_FEATURES):
@@ -93,9 +103,44 @@ class ConfidenceModel:
         z = self.intercept + np.asarray(features, np.float64) @ np.asarray(self.weights)
         return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
 
+    def features(self, figures: dict) -> np.ndarray:
+        """The features of one verification's figures, as this model reads them."""
+        return confidence_features(figures, self.inlier_prior)
 
-#: The shipped confidence model (see :class:`ConfidenceModel`).
-CONFIDENCE_MODEL = ConfidenceModel(-4.795, (1.954, 0.0, -0.473, 0.0, 0.117))
+
+#: The shipped confidence models by version (see :class:`ConfidenceModel`). Each estimator pins one
+#: (:data:`ESTIMATOR_CONFIDENCE`), so that a model fitted for a new estimator leaves the answers of
+#: the earlier ones as they were: ``confidence-v0`` was fitted on sweep-v1, sweep-v0 and orb-v0,
+#: ``confidence-v1`` on sweep-v2 (``gridmerge eval align``, docs/merge.md).
+CONFIDENCE_MODELS = {
+    "confidence-v0": ConfidenceModel(-4.795, (1.954, 0.0, -0.473, 0.0, 0.117), threshold=0.72),
+    "confidence-v1": ConfidenceModel(
+        -11.182, (1.472, 0.0, -2.558, 1.133, 0.036), threshold=0.78, inlier_prior=5.0
+    ),
+}
+#: The confidence model each built-in estimator pins.
+ESTIMATOR_CONFIDENCE = {
+    "sweep-v0": "confidence-v0",
+    "sweep-v1": "confidence-v0",
+    "sweep-v2": "confidence-v1",
+    "orb-v0": "confidence-v0",
+    "sift-v0": "confidence-v0",
+}
+
+
+def confidence_model(estimator: str) -> ConfidenceModel:
+    """The confidence model of a built-in estimator; for a plug-in, the default estimator's."""
+    return CONFIDENCE_MODELS[ESTIMATOR_CONFIDENCE.get(estimator, ESTIMATOR_CONFIDENCE[DEFAULT_ESTIMATOR])]
+
+
+def min_confidence_for(estimator: str) -> float:
+    """The threshold alignments of ``estimator`` are refused below unless told otherwise."""
+    return confidence_model(estimator).threshold
+
+
+#: The default estimator's confidence model, and its threshold.
+CONFIDENCE_MODEL = confidence_model(DEFAULT_ESTIMATOR)
+DEFAULT_MIN_CONFIDENCE = CONFIDENCE_MODEL.threshold
 #: The coarsest level of the sweep has at most this many cells on its longer side.
 COARSE_MAX_SIDE = 160
 #: Rotation peaks of the sweep that are refined (besides the feature baseline's estimate).
@@ -120,7 +165,13 @@ class SweepConfig:
     used per map and level in the refinement, and ``xtol`` and ``ftol`` its
     tolerances (cells, and the turn that moves B's walls by that much; the
     cost's relative change); ``kept``: candidates refined
-    beyond the coarsest level (None: all), the others dropped by their agreement there.
+    beyond the coarsest level (None: all), the others dropped by their agreement there;
+    ``translations``: the correlation's peaks per rotation peak that become
+    candidates (more than one finds the true shift among repeated structure,
+    where a larger overlap at a wrong shift correlates better);
+    ``conflict_weight``: what a wall on the other map's free space costs in the
+    candidates' ranking, against one agreeing wall (:func:`_score`).
+    The confidence model a version pins is in :data:`ESTIMATOR_CONFIDENCE`.
     """
 
     id: str
@@ -133,35 +184,45 @@ class SweepConfig:
     xtol: float
     ftol: float
     kept: int | None
+    translations: int = 1
+    conflict_weight: float = 1.0
 
 
+_SWEEP_V0 = SweepConfig(
+    "sweep-v0",
+    step_rad=math.radians(1.0),
+    coarse_side=COARSE_MAX_SIDE,
+    coarse_once=False,
+    fused=False,
+    preselect=False,
+    max_points=MAX_POINTS,
+    xtol=1e-3,
+    ftol=1e-7,
+    kept=None,
+)
+# Several times faster on a 1000 x 1000 pair (benchmarks/perf/align.py); the refinement closes
+# the coarser step, as the labelled set shows (docs/merge.md).
+_SWEEP_V1 = SweepConfig(
+    "sweep-v1",
+    step_rad=math.radians(2.0),
+    coarse_side=128,
+    coarse_once=True,
+    fused=True,
+    preselect=True,
+    max_points=3000,
+    xtol=1e-2,
+    ftol=1e-5,
+    kept=3,
+)
 SWEEPS = {
-    "sweep-v0": SweepConfig(
-        "sweep-v0",
-        step_rad=math.radians(1.0),
-        coarse_side=COARSE_MAX_SIDE,
-        coarse_once=False,
-        fused=False,
-        preselect=False,
-        max_points=MAX_POINTS,
-        xtol=1e-3,
-        ftol=1e-7,
-        kept=None,
-    ),
-    # Several times faster on a 1000 x 1000 pair (benchmarks/perf/align.py); the refinement closes
-    # the coarser step, as the labelled set shows (docs/merge.md).
-    "sweep-v1": SweepConfig(
-        "sweep-v1",
-        step_rad=math.radians(2.0),
-        coarse_side=128,
-        coarse_once=True,
-        fused=True,
-        preselect=True,
-        max_points=3000,
-        xtol=1e-2,
-        ftol=1e-5,
-        kept=3,
-    ),
+    cfg.id: cfg
+    for cfg in (
+        _SWEEP_V0,
+        _SWEEP_V1,
+        # Finds the true shift among repeated structure, and the truth among a point-symmetric
+        # world's twins; chosen on the calibration part of the labelled set (docs/merge.md).
+        dataclasses.replace(_SWEEP_V1, id="sweep-v2", kept=5, translations=3, conflict_weight=5.0),
+    )
 }
 
 _IDENTITY = Pose2(0.0, 0.0, 0.0)
@@ -257,19 +318,24 @@ def _structure(occupied: np.ndarray) -> np.ndarray:
     return occupied & (counts >= 2)
 
 
-def _score(agreement: dict) -> float:
-    """The figure candidates are ranked by: agreeing walls minus conflicting ones."""
-    return float(agreement["inliers"] - agreement["conflicts"])
+def _score(agreement: dict, conflict_weight: float = 1.0) -> float:
+    """The figure candidates are ranked by: agreeing walls minus ``conflict_weight`` per conflicting one."""
+    return float(agreement["inliers"] - conflict_weight * agreement["conflicts"])
 
 
-def confidence_features(figures: dict) -> np.ndarray:
+def confidence_features(figures: dict, inlier_prior: float = 0.0) -> np.ndarray:
     """The :data:`CONFIDENCE_FEATURES` of one verification's figures (see :func:`verify`).
 
     The inlier ratio enters as a logit and the overlap as logarithms, so that
-    the model sees a ratio of 0.99 as far better than 0.95.
+    the model sees a ratio of 0.99 as far better than 0.95. With an
+    ``inlier_prior`` of k the ratio is (inliers + k) / (overlap + 2k) (0 without
+    any overlap): every
+    wall agreeing over a short overlap (two maps that only touch along a wall)
+    is weaker evidence than nearly every wall over a long one.
     """
     n = figures["overlap_occupied"]
-    ratio = min(max(figures["inliers"] / n if n else 0.0, 1e-3), 1 - 1e-3)
+    k = inlier_prior
+    ratio = min(max((figures["inliers"] + k) / (n + 2 * k) if n else 0.0, 1e-3), 1 - 1e-3)
     share = max(n / figures["occupied_total"] if figures["occupied_total"] else 0.0, 1e-3)
     return np.array(
         [
@@ -282,7 +348,14 @@ def confidence_features(figures: dict) -> np.ndarray:
     )
 
 
-def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float = 0.0) -> dict:
+def verify(
+    a: OccupancyGrid,
+    b: OccupancyGrid,
+    pose: Pose2,
+    *,
+    ambiguity: float = 0.0,
+    model: ConfidenceModel = CONFIDENCE_MODEL,
+) -> dict:
     """The confidence of ``pose`` (B's frame in A's frame) and the figures it comes from.
 
     The figures: ``inlier_ratio``, the share of the overlap's occupied cells near
@@ -290,8 +363,8 @@ def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float 
     cells that lie in the overlap (two maps that only touch along one wall have
     a small one); ``ambiguity``, how well the best clearly different candidate
     pose explains the maps relative to the chosen one (0 when unknown); and the
-    counts of :func:`overlap_agreement`. The confidence is
-    :data:`CONFIDENCE_MODEL` of them. The grids are brought to the finer resolution.
+    counts of :func:`overlap_agreement`. The confidence is ``model`` of them
+    (by default the default estimator's). The grids are brought to the finer resolution.
 
     >>> g = OccupancyGrid.from_trinary(np.pad(np.eye(20, dtype=int) * 100, 5), 0.1)
     >>> verify(g, g, Pose2(0.0, 0.0, 0.0))["inlier_ratio"]
@@ -301,17 +374,18 @@ def verify(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, *, ambiguity: float 
     agr = overlap_agreement(a, b, pose) | {"ambiguity": float(ambiguity)}
     n = agr["overlap_occupied"]
     return {
-        "confidence": round(float(CONFIDENCE_MODEL(confidence_features(agr))), 6),
+        "confidence": round(float(model(model.features(agr))), 6),
         "inlier_ratio": float(agr["inliers"] / n if n else 0.0),
         "overlap_share": float(n / agr["occupied_total"] if agr["occupied_total"] else 0.0),
         **agr,
     }
 
 
-def check_confidence(
-    alignment: Alignment, min_confidence: float = DEFAULT_MIN_CONFIDENCE, *, what=""
-) -> None:
-    """Raise :class:`AlignmentRefused` when ``alignment`` is below ``min_confidence``."""
+def check_confidence(alignment: Alignment, min_confidence: float | None = None, *, what="") -> None:
+    """Raise :class:`AlignmentRefused` when ``alignment`` is below ``min_confidence``
+    (None: its estimator's threshold, :func:`min_confidence_for`)."""
+    if min_confidence is None:
+        min_confidence = min_confidence_for(alignment.estimator)
     if alignment.confidence < min_confidence:
         d = alignment.details
         raise AlignmentRefused(
@@ -373,12 +447,14 @@ def estimate_features(a: OccupancyGrid, b: OccupancyGrid, *, detector: str = "or
     """
     a, b = _prepare(a, b)
     pose, feats = _feature_pose(a, b, detector)
+    name = f"{detector}-v0"
+    model = confidence_model(name)
     if pose is None:
         return Alignment(
-            _IDENTITY, 0.0, f"{detector}-v0", {**feats, **verify(a, b, _IDENTITY)} | {"confidence": 0.0}
+            _IDENTITY, 0.0, name, {**feats, **verify(a, b, _IDENTITY, model=model)} | {"confidence": 0.0}
         )
-    ver = verify(a, b, pose)
-    return Alignment(pose, ver["confidence"], f"{detector}-v0", {**feats, **ver})
+    ver = verify(a, b, pose, model=model)
+    return Alignment(pose, ver["confidence"], name, {**feats, **ver})
 
 
 def _feature_pose(a: OccupancyGrid, b: OccupancyGrid, detector: str) -> tuple[Pose2 | None, dict]:
@@ -477,7 +553,8 @@ def _rotation_candidates(a: OccupancyGrid, b: OccupancyGrid, step_rad: float) ->
 
 
 def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float, cfg: SweepConfig) -> list[tuple[float, Pose2]]:
-    """Every rotation at ``res_m``, every translation by FFT; the best pose per rotation peak."""
+    """Every rotation at ``res_m``, every translation by FFT; the best poses per rotation peak
+    (``cfg.translations`` of them at most), the peaks best first."""
     import scipy.fft  # 0.1-0.2 s to import: only when an alignment is estimated
 
     ca = resample_onto(a, union_canvas([a.spec], resolution_m=res_m))
@@ -494,7 +571,7 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float, cfg: SweepConfig) -
     a_occ, a_dil, a_free_s, a_free = (scipy.fft.rfft2(m, s=shape) for m in _class_channels(ca))
     a_wall = _W_OCC * a_dil - _W_CONFLICT * a_free_s  # what B's walls meet, for the fused form
     best_score = np.empty(len(angles))
-    best_pose: list[Pose2] = []
+    shifts: list[list[tuple[float, Pose2]]] = []  # per rotation: its translation peaks, best first
     for k in range(0, len(angles), 45):  # chunks keep the FFT buffers small
         chunk = list(range(k, min(k + 45, len(angles))))
         stack = np.zeros((4, len(chunk), hb, wb), np.float32)
@@ -516,16 +593,17 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float, cfg: SweepConfig) -
                 + _W_FREE * a_free * b_free
             )
         corr = scipy.fft.irfft2(spec_sum, s=shape)  # (chunk, H, W): corr[k] = sum_u A[u + k] B[u]
-        flat = corr.reshape(len(chunk), -1)
-        idx = flat.argmax(axis=1)
         for j, i in enumerate(chunk):
-            best_score[i] = flat[j, idx[j]]
-            kr, kc = divmod(int(idx[j]), shape[1])
-            kr = kr if kr < ha else kr - shape[0]
-            kc = kc if kc < wa else kc - shape[1]
-            # B canvas cell (r, c) lies on A canvas cell (r + kr, c + kc); both canvases are axis-aligned.
-            t = np.array(ca.origin[:2]) - np.array(specs[i].origin[:2]) + res_m * np.array([kc, kr])
-            best_pose.append(Pose2(float(t[0]), float(t[1]), float(angles[i])))
+            peaks = _translation_peaks(corr[j], cfg.translations)
+            best_score[i] = peaks[0][0]
+            poses = []
+            for _, (kr, kc) in peaks:
+                kr = kr if kr < ha else kr - shape[0]
+                kc = kc if kc < wa else kc - shape[1]
+                # B canvas cell (r, c) lies on A canvas cell (r + kr, c + kc); both canvases are axis-aligned.
+                t = np.array(ca.origin[:2]) - np.array(specs[i].origin[:2]) + res_m * np.array([kc, kr])
+                poses.append(Pose2(float(t[0]), float(t[1]), float(angles[i])))
+            shifts.append([(s, p) for (s, _), p in zip(peaks, poses, strict=True)])
     # Rotation peaks: local maxima of the circular score curve, best first, at least 5 degrees apart.
     order = np.argsort(-best_score, kind="stable")
     picked: list[int] = []
@@ -534,7 +612,34 @@ def _sweep(a: OccupancyGrid, b: OccupancyGrid, res_m: float, cfg: SweepConfig) -
             picked.append(int(i))
         if len(picked) == SWEEP_CANDIDATES:
             break
-    return [(float(best_score[i]), best_pose[i]) for i in picked]
+    return [sp for i in picked for sp in shifts[i]]
+
+
+#: Translation peaks of one rotation: at least this far apart (coarse cells), and at least this share
+#: of the rotation's best correlation.
+PEAK_SEPARATION_CELLS, PEAK_SHARE = 4, 0.5
+
+
+def _translation_peaks(corr: np.ndarray, count: int) -> list[tuple[float, tuple[int, int]]]:
+    """The best ``count`` local maxima of a correlation surface, best first: (value, (row, col)).
+
+    The first is the global maximum (the first in row-major order on a tie);
+    the others are maxima of their own neighbourhood that reach
+    :data:`PEAK_SHARE` of it.
+    """
+    flat = corr.reshape(-1)
+    top = int(flat.argmax())
+    out = [(float(flat[top]), divmod(top, corr.shape[1]))]
+    if count == 1 or not flat[top] > 0:
+        return out
+    side = 2 * PEAK_SEPARATION_CELLS + 1
+    surface = corr.astype(np.float32)
+    local = surface >= cv2.dilate(surface, np.ones((side, side), np.uint8))
+    local.reshape(-1)[top] = False
+    idx = np.flatnonzero(local & (surface >= PEAK_SHARE * flat[top]))
+    for k in idx[np.argsort(-flat[idx], kind="stable")][: count - 1]:
+        out.append((float(flat[k]), divmod(int(k), corr.shape[1])))
+    return out
 
 
 def _refine(
@@ -616,9 +721,11 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     for level, (ga, gb) in enumerate(pyramid):
         candidates = [_refine(ga, gb, pose, cfg.max_points, cfg.xtol, cfg.ftol) for pose in candidates]
         if level == 0 and cfg.kept is not None:  # the best explained at the coarsest level go on
-            candidates = sorted(candidates, key=lambda p: -_score(overlap_agreement(ga, gb, p)))[: cfg.kept]
+            candidates = sorted(
+                candidates, key=lambda p: -_score(overlap_agreement(ga, gb, p), cfg.conflict_weight)
+            )[: cfg.kept]
     refined = [
-        (_score(overlap_agreement(a, b, p)), p)
+        (_score(overlap_agreement(a, b, p), cfg.conflict_weight), p)
         for p in (_refine(a, b, q, cfg.max_points, cfg.xtol, cfg.ftol) for q in candidates)
     ]
     refined.sort(key=lambda sp: -sp[0])
@@ -630,13 +737,14 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     # confidence model can be fitted on it.
     distinct = [(s, p) for s, p in refined[1:] if _distinct(best, p, centre, tol_m)]
     ambiguity = max(s for s, _ in distinct) / best_score if distinct and best_score > 0 else 0.0
-    ver = verify(a, b, best, ambiguity=min(max(ambiguity, 0.0), 1.0))
+    model = confidence_model(cfg.id)
+    ver = verify(a, b, best, ambiguity=min(max(ambiguity, 0.0), 1.0), model=model)
     # The clearly different poses, best explained first: what a user checks when an answer is ambiguous.
     alternatives: list[dict] = []
     for _, p in distinct:
         if all(_distinct(Pose2(q["x"], q["y"], q["yaw"]), p, centre, tol_m) for q in alternatives):
             alternatives.append(
-                {"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": verify(a, b, p)["confidence"]}
+                {"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": verify(a, b, p, model=model)["confidence"]}
             )
         if len(alternatives) == ALTERNATIVES:
             break
@@ -656,7 +764,6 @@ ESTIMATORS: dict[str, Callable[[OccupancyGrid, OccupancyGrid], Alignment]] = {
     "orb-v0": lambda a, b: estimate_features(a, b, detector="orb"),
     "sift-v0": lambda a, b: estimate_features(a, b, detector="sift"),
 }
-DEFAULT_ESTIMATOR = "sweep-v1"
 
 
 def resolve_estimator(name: str) -> Callable[[OccupancyGrid, OccupancyGrid], Alignment]:

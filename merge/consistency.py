@@ -26,7 +26,7 @@ import numpy as np
 
 from mapping import OccupancyGrid, Pose2
 from mapping.pose_graph import Edge, optimise
-from merge.align import DEFAULT_ESTIMATOR, DEFAULT_MIN_CONFIDENCE, Alignment, AlignmentRefused, estimate
+from merge.align import DEFAULT_ESTIMATOR, Alignment, AlignmentRefused, estimate, min_confidence_for
 
 #: Around a triangle of pairs, the transforms must compose within these (the lfz trio: 0.04 deg, 7 mm).
 CYCLE_TOL_M = 0.25
@@ -93,12 +93,17 @@ def place_consistently(
     grids: Sequence[OccupancyGrid],
     *,
     estimator: str = DEFAULT_ESTIMATOR,
-    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
+    min_confidence: float | None = None,
     names: Sequence[str] | None = None,
     cycle_tol_m: float = CYCLE_TOL_M,
     cycle_tol_rad: float = CYCLE_TOL_RAD,
 ) -> Placement:
-    """Every map's frame in map 0's, from all pairwise estimates made consistent (see the module)."""
+    """Every map's frame in map 0's, from all pairwise estimates made consistent (see the module).
+
+    ``min_confidence``: None is the estimator's threshold (:func:`merge.align.min_confidence_for`).
+    """
+    if min_confidence is None:
+        min_confidence = min_confidence_for(estimator)
     n = len(grids)
     names = list(names) if names is not None else [f"map {k}" for k in range(n)]
     # Canonical order: map 0, then the others by digest, so that a permutation of them changes nothing.

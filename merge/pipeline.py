@@ -40,12 +40,12 @@ from mapping import (
 )
 from merge.align import (
     DEFAULT_ESTIMATOR,
-    DEFAULT_MIN_CONFIDENCE,
     Alignment,
     AlignmentRefused,
     canvas_for,
     check_confidence,
     estimate,
+    min_confidence_for,
 )
 from merge.consistency import Placement, place_consistently
 from merge.rules import DEFAULT_METHOD, DEFAULT_PARAMS, Fusion, MergeRule, RuleParams, get_rule, merge_aligned
@@ -240,14 +240,16 @@ def estimate_poses(
     grids: Sequence[OccupancyGrid],
     *,
     estimator: str = DEFAULT_ESTIMATOR,
-    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
+    min_confidence: float | None = None,
     names: Sequence[str] | None = None,
 ) -> tuple[list[Pose2], list[Alignment | None]]:
     """Align maps 1.. into map 0's frame, each against the ``max`` merge of those placed before it.
 
     Raises :class:`merge.align.AlignmentRefused` (exit code 3) at the first
-    alignment below ``min_confidence``.
+    alignment below ``min_confidence`` (None: the estimator's threshold).
     """
+    if min_confidence is None:
+        min_confidence = min_confidence_for(estimator)
     names = list(names) if names is not None else [f"map {i}" for i in range(len(grids))]
     poses: list[Pose2] = [_IDENTITY]
     alignments: list[Alignment | None] = [None]
@@ -320,7 +322,7 @@ def merge_maps(
     poses: Sequence[Pose2] | None = None,
     estimate_alignment: bool = False,
     estimator: str = DEFAULT_ESTIMATOR,
-    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
+    min_confidence: float | None = None,
     truth: OccupancyGrid | None = None,
     truth_pose: Pose2 = _IDENTITY,
     params: RuleParams = DEFAULT_PARAMS,
@@ -355,6 +357,8 @@ def merge_maps(
         raise MapValueError(f"got region quality for {len(quality.regions)} maps, not {len(grids)}")
     placement, fuse_order = None, list(range(len(grids)))
     if estimate_alignment:
+        if min_confidence is None:
+            min_confidence = min_confidence_for(estimator)
         placement = place_consistently(grids, estimator=estimator, min_confidence=min_confidence, names=names)
         keep = _placed_or_refuse(placement, min_confidence, names)
         if len(keep) < len(grids):

@@ -11,6 +11,7 @@ from benchmarks.bench.executors import EXECUTORS
 from benchmarks.bench.runner import DEFAULT_OUT, BenchConfig
 from benchmarks.bench.scenarios import PRESETS
 from benchmarks.cli.app import JsonOpt, app, emit_json, err_console, progress_bar
+from merge.align import DEFAULT_ESTIMATOR
 
 bench_app = typer.Typer(name="bench", rich_markup_mode=None)
 app.add_typer(bench_app)
@@ -43,8 +44,9 @@ def bench(
         bool,
         typer.Option(
             "--estimate",
-            help="Place every scenario's maps with estimators (--estimator, default sweep-v1) instead "
-            "of the true transforms. Scenarios of unknown poses (unknown-poses-v0) always do.",
+            help="Place every scenario's maps with estimators (--estimator, default "
+            f"{DEFAULT_ESTIMATOR}) instead of the true transforms. Scenarios of unknown poses "
+            "(unknown-poses-v0) always do.",
         ),
     ] = False,
     estimator: Annotated[

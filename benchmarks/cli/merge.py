@@ -20,12 +20,18 @@ from mapping import (
     atomic_write_bytes,
     check_writable_dir,
 )
-from merge import DEFAULT_ESTIMATOR, DEFAULT_METHOD, DEFAULT_MIN_CONFIDENCE, ESTIMATORS, METHODS, RuleParams
+from merge import DEFAULT_ESTIMATOR, DEFAULT_METHOD, ESTIMATORS, METHODS, RuleParams, min_confidence_for
 from merge.pipeline import CanvasTooLargeError
 
 ESTIMATOR_HELP = (
     f"{' | '.join(ESTIMATORS)}, or a plug-in (module:attribute, file.py:attribute, or a "
     "gridmerge.estimators entry point; see docs/merge.md)."
+)
+THRESHOLDS = ", ".join(f"{e} {min_confidence_for(e):g}" for e in ESTIMATORS)
+MIN_CONFIDENCE_HELP = (
+    "Accept an estimated alignment at this confidence or more (refused below it: exit 3). Default: "
+    f"the estimator's threshold calibrated on the labelled set ({THRESHOLDS}; a plug-in gets "
+    f"{DEFAULT_ESTIMATOR}'s)."
 )
 
 
@@ -60,9 +66,8 @@ def merge(
     ] = False,
     estimator: Annotated[str, typer.Option("--estimator", help=ESTIMATOR_HELP)] = DEFAULT_ESTIMATOR,
     min_confidence: Annotated[
-        float,
-        typer.Option("--min-confidence", min=0.0, max=1.0, help="Refuse (exit 3) estimates below this."),
-    ] = DEFAULT_MIN_CONFIDENCE,
+        float | None, typer.Option("--min-confidence", min=0.0, max=1.0, help=MIN_CONFIDENCE_HELP)
+    ] = None,
     truth: Annotated[
         Path | None,
         typer.Option("--truth", help="True map (YAML), in A's frame or the run.json world; for oracle."),
@@ -253,11 +258,8 @@ def align(
     ],
     estimator: Annotated[str, typer.Option("--estimator", help=ESTIMATOR_HELP)] = DEFAULT_ESTIMATOR,
     min_confidence: Annotated[
-        float,
-        typer.Option(
-            "--min-confidence", min=0.0, max=1.0, help="Accept an alignment at this confidence or more."
-        ),
-    ] = DEFAULT_MIN_CONFIDENCE,
+        float | None, typer.Option("--min-confidence", min=0.0, max=1.0, help=MIN_CONFIDENCE_HELP)
+    ] = None,
     overlay: Annotated[
         Path | None,
         typer.Option(
@@ -287,6 +289,8 @@ def align(
     if len(maps) < 2:
         raise ConfigError(f"align needs at least two maps, got {len(maps)}")
     resolve_estimator(estimator)
+    if min_confidence is None:
+        min_confidence = min_confidence_for(estimator)
     if overlay is not None:
         check_writable_dir(overlay.parent if str(overlay.parent) else ".")
     grids = [load_user_map(p, resolution_m=resolution, max_cells=max_cells) for p in maps]

@@ -10,9 +10,10 @@ one exists, and how much of the smaller map the other shares. Four kinds:
 * ``rigid``: a real map and a copy of it turned and shifted at random, redrawn
   on an axis-aligned grid; ``window``: two overlapping windows of a real map,
   the second turned and shifted the same way.
-* ``sim-apart``, ``cross-place``, ``window-apart``: pairs that must be refused:
-  maps of different buildings (simulated and real), and windows of one map
-  that do not overlap; simulated pairs that share too little must be refused too.
+* ``sim-apart``, ``cross-place``, ``window-apart``, ``window-touching``: pairs
+  that must be refused: maps of different buildings (simulated and real), and
+  windows of one map that do not overlap or only touch along a cut; simulated
+  pairs that share too little must be refused too.
 * ``cross-slam``: maps of one real place made by different SLAM systems. No
   truth exists, so these are judged by consistency: each pair estimated both
   ways must agree, and around a trio the estimates must close the cycle.
@@ -27,12 +28,12 @@ taken at the centroid of map B's walls.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -56,13 +57,14 @@ from mapping import (
 from mapping.figures import png_bytes, pyplot
 from merge.align import (
     CONFIDENCE_FEATURES,
-    CONFIDENCE_MODEL,
+    CONFIDENCE_MODELS,
     CONFIDENCE_SIGNS,
-    DEFAULT_MIN_CONFIDENCE,
+    ESTIMATOR_CONFIDENCE,
     AlignmentRefused,
     ConfidenceModel,
-    confidence_features,
+    confidence_model,
     estimate,
+    min_confidence_for,
 )
 
 PARTS = ("calibration", "test")
@@ -73,7 +75,8 @@ RIGID_TOLERANCE_CELLS, RIGID_TOLERANCE_RAD = 2.0, 1e-2
 TARGET_SHARED = 0.3
 #: A pair sharing less than this of the smaller map must be refused: nothing to align on.
 REFUSE_BELOW_SHARED = 0.02
-#: Windows of a real map: the share of its longer side each one spans, overlapping and apart.
+#: Windows of a real map: the share of its longer side each one spans, overlapping and apart (two
+#: of half the side touch along the cut: no overlap to verify a pose on, so they must be refused).
 WINDOW_OVERLAPPING, WINDOW_APART = 0.6, 0.4
 #: Where the report goes in a document given to ``--docs``.
 DOCS_BEGIN, DOCS_END = "<!-- align-eval:begin -->", "<!-- align-eval:end -->"
@@ -110,9 +113,13 @@ def jobs(config: AlignEvalConfig) -> list[dict]:
         if parts[p] == parts[q]:
             for a, b in itertools.product(places[p], places[q]):
                 out.append({"kind": "cross-place", "part": parts[p], "group": f"{p}+{q}", "names": (a, b)})
+    # Appended, so that the jobs before keep their index and so their random turns and shifts.
+    for place, names in places.items():
+        for name in names:
+            out.append({"kind": "window-touching", "part": parts[place], "group": place, "names": (name,)})
     for i, job in enumerate(out):
         job["index"] = i
-        job["config"] = asdict(config)
+        job["config"] = dataclasses.asdict(config)
     return out
 
 
@@ -205,7 +212,7 @@ def build_cases(job: dict) -> list[dict]:
     tolerance = (RIGID_TOLERANCE_CELLS * g.resolution_m, RIGID_TOLERANCE_RAD)
     if kind == "rigid":
         return [_case(name, g, rigid_copy(g, pose), pose, 1.0, False, tolerance)]
-    span = WINDOW_OVERLAPPING if kind == "window" else WINDOW_APART
+    span = {"window": WINDOW_OVERLAPPING, "window-apart": WINDOW_APART, "window-touching": 0.5}[kind]
     a, b_src = window(g, 0.0, span), window(g, 1.0 - span, 1.0)
     b = rigid_copy(b_src, pose)
     truth = pose  # the window keeps the map's frame, so the copy's frame sits at ``pose`` in A's
@@ -248,7 +255,9 @@ def run_job(job: dict) -> list[dict]:
                 "pose": None if pose is None else [float(v) for v in pose],
                 "truth": None if case["truth"] is None else [float(v) for v in case["truth"]],
                 "features": (
-                    confidence_features(details).tolist() if "overlap_occupied" in details else None
+                    confidence_model(name).features(details).tolist()
+                    if "overlap_occupied" in details
+                    else None
                 ),
                 "time_s": time.perf_counter() - t0,
             }
@@ -269,12 +278,14 @@ def labelled(rows: list[dict]) -> list[dict]:
     return [r for r in rows if r["correct"] is not None]
 
 
-def fit_confidence(rows: list[dict], *, l2: float = 1.0) -> ConfidenceModel:
+def fit_confidence(rows: list[dict], *, l2: float = 1.0, inlier_prior: float = 0.0) -> ConfidenceModel:
     """The logistic regression of correctness on the features, over ``rows``.
 
     Ridge ``l2`` on the weights, each held to its sign
     (:data:`merge.align.CONFIDENCE_SIGNS`), so that a few calibration cases
-    cannot teach it that less overlap means more confidence.
+    cannot teach it that less overlap means more confidence. Its threshold is
+    the smallest that accepts no wrong row under it (:func:`choose_threshold`);
+    ``inlier_prior`` is the one the rows' features were computed with.
     """
     import scipy.optimize
 
@@ -292,7 +303,8 @@ def fit_confidence(rows: list[dict], *, l2: float = 1.0) -> ConfidenceModel:
     bounds = [(None, None)] + [(0, None) if sign > 0 else (None, 0) for sign in CONFIDENCE_SIGNS]
     res = scipy.optimize.minimize(loss, np.zeros(1 + x.shape[1]), jac=True, method="L-BFGS-B", bounds=bounds)
     theta = np.round(res.x, 3)
-    return ConfidenceModel(float(theta[0]), tuple(float(v) for v in theta[1:]))
+    model = ConfidenceModel(float(theta[0]), tuple(float(v) for v in theta[1:]), 1.0, inlier_prior)
+    return dataclasses.replace(model, threshold=choose_threshold(with_confidence(rows, model)))
 
 
 #: The ridge strengths tried; the one that predicts held-out groups best is used.
@@ -328,6 +340,28 @@ def with_confidence(rows: list[dict], model: ConfidenceModel) -> list[dict]:
     ]
 
 
+def refit(rows: list[dict], estimators) -> dict[str, dict]:
+    """Per confidence version that ``estimators`` use: the model fitted on its estimators'
+    calibration rows, with its threshold, beside the shipped one.
+
+    Each version is fitted on the estimators that pin it (:data:`merge.align.ESTIMATOR_CONFIDENCE`)
+    alone, as it was when shipped; plug-ins bring their own confidence and are fitted on by none.
+    """
+    out = {}
+    for version in sorted({ESTIMATOR_CONFIDENCE[e] for e in estimators if e in ESTIMATOR_CONFIDENCE}):
+        users = [e for e in estimators if ESTIMATOR_CONFIDENCE.get(e) == version]
+        calibration = [r for r in rows if r["part"] == "calibration" and r["estimator"] in users]
+        l2 = choose_l2(calibration)
+        prior = CONFIDENCE_MODELS[version].inlier_prior
+        out[version] = {
+            "estimators": users,
+            "fitted": dataclasses.asdict(fit_confidence(calibration, l2=l2, inlier_prior=prior)),
+            "l2": l2,
+            "shipped": dataclasses.asdict(CONFIDENCE_MODELS[version]),
+        }
+    return out
+
+
 def choose_threshold(rows: list[dict], step: float = 0.01) -> float:
     """The smallest threshold (a multiple of ``step``) above every wrong row's confidence."""
     wrong = [r["confidence"] for r in labelled(rows) if not r["correct"]]
@@ -356,8 +390,9 @@ def tally(rows: list[dict], threshold: float) -> dict:
     }
 
 
-def consistency(rows: list[dict], threshold: float) -> list[dict]:
-    """The cross-SLAM pairs: the estimate each way, and how far the two are from inverse."""
+def consistency(rows: list[dict]) -> list[dict]:
+    """The cross-SLAM pairs: the estimate each way, whether each is accepted at its estimator's
+    threshold, and how far the two are from inverse."""
     by = {(r["estimator"], r["case"]): r for r in rows if r["kind"] == "cross-slam"}
     out = []
     for (est, case), fwd in by.items():
@@ -367,7 +402,7 @@ def consistency(rows: list[dict], threshold: float) -> list[dict]:
             continue
         row = {"case": case, "part": fwd["part"], "estimator": est, "pose": fwd["pose"]}
         row["confidence"] = [fwd["confidence"], back["confidence"]]
-        row["accepted"] = [c >= threshold for c in row["confidence"]]
+        row["accepted"] = [c >= min_confidence_for(est) for c in row["confidence"]]
         if fwd["pose"] and back["pose"]:
             loop = Pose2(*fwd["pose"]).compose(Pose2(*back["pose"]))
             row["disagreement_m"] = math.hypot(loop.x, loop.y)
@@ -420,31 +455,24 @@ def run(
         if progress is not None:
             progress()
     rows.sort(key=lambda r: (PARTS.index(r["part"]), r["kind"], r["case"], r["estimator"]))
-    calibration = [r for r in rows if r["part"] == "calibration"]
-    l2 = choose_l2(calibration)
-    fitted = fit_confidence(calibration, l2=l2)
-    chosen = choose_threshold(with_confidence(calibration, fitted))
     summary = {
-        "config": asdict(config),
+        "config": dataclasses.asdict(config),
         "command": config.command() + (f" --docs {docs}" if docs is not None else ""),
         "features": list(CONFIDENCE_FEATURES),
-        "shipped_model": asdict(CONFIDENCE_MODEL),
-        "fitted_model": asdict(fitted),
-        "fitted_l2": l2,
-        "shipped_threshold": DEFAULT_MIN_CONFIDENCE,
-        "chosen_threshold": chosen,
+        "models": refit(rows, config.estimators),
+        "thresholds": {est: min_confidence_for(est) for est in config.estimators},
         "tally": {
             f"{est}/{part}": tally(
-                [r for r in rows if r["estimator"] == est and r["part"] == part], DEFAULT_MIN_CONFIDENCE
+                [r for r in rows if r["estimator"] == est and r["part"] == part], min_confidence_for(est)
             )
             for est in config.estimators
             for part in PARTS
         },
-        "cross_slam": consistency(rows, DEFAULT_MIN_CONFIDENCE),
+        "cross_slam": consistency(rows),
         "cycles": cycles(rows),
         "rows": rows,
     }
-    picture = curve_png(rows, config.estimators, DEFAULT_MIN_CONFIDENCE)
+    picture = curve_png(rows, config.estimators)
     text = markdown(summary, "align_eval.png")
     atomic_write_bytes(out / "align_eval.json", (json.dumps(summary, indent=1) + "\n").encode())
     atomic_write_bytes(out / "align_eval.md", text.encode())
@@ -456,8 +484,9 @@ def run(
     return summary
 
 
-def curve_png(rows: list[dict], estimators, threshold: float) -> bytes:
-    """Precision, and the share of correct estimates accepted, over the threshold; per estimator and part."""
+def curve_png(rows: list[dict], estimators) -> bytes:
+    """Wrong accepts, and the share of correct estimates accepted, over the threshold; per estimator
+    and part, each estimator's own threshold dotted in its colour."""
     plt = pyplot()
     grid = np.linspace(0.0, 1.0, 101)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
@@ -474,7 +503,8 @@ def curve_png(rows: list[dict], estimators, threshold: float) -> bytes:
     axes[0].set_ylabel("wrong alignments accepted (count)")
     axes[1].set_ylabel(f"kept: correct estimates accepted (share ≥ {TARGET_SHARED:.0%})")
     for ax in axes:
-        ax.axvline(threshold, color="k", lw=0.8, ls=":")
+        for est in estimators:
+            ax.axvline(min_confidence_for(est), color=colours.get(est), lw=0.8, ls=":")
         ax.set_xlabel("confidence threshold")
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
@@ -488,18 +518,28 @@ def _pct(num: float, den: float) -> str:
 
 def markdown(summary: dict, picture: str) -> str:
     """The report as Markdown."""
-    thr = summary["shipped_threshold"]
     names = ", ".join(f"`{f}`" for f in summary["features"])
-    fitted, shipped = summary["fitted_model"], summary["shipped_model"]
     lines = [
         f"Measured with `{summary['command']}`. The confidence is a logistic regression of "
-        f"correctness on {names}, fitted on the calibration part: fitted here "
-        f"{_model(fitted)}; shipped {_model(shipped)}. The smallest threshold above every wrong "
-        f"calibration case is {summary['chosen_threshold']:g}; the shipped default is {thr:g}.",
+        f"correctness on {names}, one version per estimator, each fitted on the calibration part "
+        "of the estimators that pin it; its threshold is the smallest above every wrong calibration "
+        "case under it:",
         "",
-        f"At the default threshold {thr:g} (a case is correct within 0.15 m and 2° when simulated, "
-        "2 cells and 0.01 rad when a copy of a real map; *kept* counts the correct estimates, "
-        f"among pairs sharing at least {TARGET_SHARED:.0%} of the smaller map, that are accepted):",
+        "| confidence | estimators | fitted here | threshold | shipped | threshold |",
+        "|---|---|---|---:|---|---:|",
+    ]
+    for version, m in summary["models"].items():
+        lines.append(
+            f"| {version} | {', '.join(m['estimators'])} | {_model(m['fitted'])} | "
+            f"{m['fitted']['threshold']:g} | {_model(m['shipped'])} | {m['shipped']['threshold']:g} |"
+        )
+    thresholds = ", ".join(f"{e} {t:g}" for e, t in summary["thresholds"].items())
+    lines += [
+        "",
+        f"At each estimator's shipped threshold ({thresholds}; a case is correct within 0.15 m and 2° "
+        "when simulated, 2 cells and 0.01 rad when a copy of a real map; *kept* counts the correct "
+        f"estimates, among pairs sharing at least {TARGET_SHARED:.0%} of the smaller map, that are "
+        "accepted):",
         "",
         "| estimator | part | cases | must refuse | correct estimates | accepted | wrong accepted "
         "| precision | recall | kept | median time (s) |",

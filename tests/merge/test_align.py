@@ -9,7 +9,14 @@ import pytest
 from conftest import REAL_MAPS, load_real
 
 from mapping import OccupancyGrid, Pose2, crop_unknown, resample_onto, union_canvas, wrap_angle
-from merge import DEFAULT_MIN_CONFIDENCE, AlignmentRefused, check_confidence, estimate, verify
+from merge import (
+    DEFAULT_MIN_CONFIDENCE,
+    AlignmentRefused,
+    check_confidence,
+    estimate,
+    min_confidence_for,
+    verify,
+)
 from merge.pipeline import estimate_poses
 
 LFZ = ("cartographer", "gmapping", "karto")
@@ -41,7 +48,7 @@ def centre_error_cells(g: OccupancyGrid, est: Pose2, true: Pose2) -> float:
 
 
 @pytest.mark.parametrize("name", RIGID)
-@pytest.mark.parametrize("estimator", ["sweep-v1", "sweep-v0", "orb-v0"])
+@pytest.mark.parametrize("estimator", ["sweep-v2", "sweep-v1", "sweep-v0", "orb-v0"])
 def test_rigid_copy_of_a_real_map(name, estimator):
     a = crop_unknown(real(name))
     rng = np.random.default_rng(sum(map(ord, name)))
@@ -53,17 +60,17 @@ def test_rigid_copy_of_a_real_map(name, estimator):
     if estimator.startswith("sweep"):
         assert accurate and al.confidence > 0.9
     else:  # the baseline may miss, but then it must not be trusted
-        assert accurate or al.confidence < DEFAULT_MIN_CONFIDENCE
+        assert accurate or al.confidence < min_confidence_for(estimator)
 
 
-@pytest.mark.parametrize("estimator", ["sweep-v1", "sweep-v0", "orb-v0"])
+@pytest.mark.parametrize("estimator", ["sweep-v2", "sweep-v1", "sweep-v0", "orb-v0"])
 def test_a_point_symmetric_world_is_found_but_flagged(estimator):
     """turtlebot3_world looks the same turned by 180 degrees: the pose is right or untrusted."""
     a = crop_unknown(real("turtlebot3_world/turtlebot3_world"))
     p = Pose2(-1.2, 2.1, 1.67)
     al = estimate(a, moved_copy(a, p), estimator)
     accurate = abs(wrap_angle(al.pose.yaw - p.inverse().yaw)) < 1e-2
-    assert accurate or al.confidence < DEFAULT_MIN_CONFIDENCE
+    assert accurate or al.confidence < min_confidence_for(estimator)
     if estimator == "sweep-v0":
         assert accurate and al.details["ambiguity"] > 0.75  # the 180-degree twin explains most walls too
 

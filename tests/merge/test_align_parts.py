@@ -3,6 +3,7 @@ refusals, the estimators' contracts and the output canvas."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -22,8 +23,10 @@ from merge import align
 from merge.align import (
     CONFIDENCE_FEATURES,
     CONFIDENCE_MODEL,
+    CONFIDENCE_MODELS,
     CONFIDENCE_SIGNS,
     DEFAULT_MIN_CONFIDENCE,
+    ESTIMATOR_CONFIDENCE,
     INLIER_RADIUS_CELLS,
     MIN_WALL_CELLS,
     Alignment,
@@ -34,6 +37,7 @@ from merge.align import (
     confidence_features,
     estimate,
     estimate_features,
+    min_confidence_for,
     overlap_agreement,
     verify,
 )
@@ -48,7 +52,7 @@ def test_documented_constants():
     assert len(CONFIDENCE_MODEL.weights) == len(CONFIDENCE_FEATURES) == len(CONFIDENCE_SIGNS)
     for w, sign in zip(CONFIDENCE_MODEL.weights, CONFIDENCE_SIGNS, strict=True):
         assert w * sign >= 0
-    assert set(align.ESTIMATORS) == {"sweep-v0", "sweep-v1", "orb-v0", "sift-v0"}
+    assert set(align.ESTIMATORS) == {"sweep-v0", "sweep-v1", "sweep-v2", "orb-v0", "sift-v0"}
 
 
 def test_verify_of_the_right_pose_is_confident_and_of_a_wrong_one_not():
@@ -65,7 +69,7 @@ def test_confidence_is_the_model_of_the_verification_figures():
     for pose in (Pose2(0.0, 0.0, 0.0), Pose2(0.05, 0.0, 0.0), Pose2(0.1, -0.05, 0.02), Pose2(0.2, 0.1, 0.1)):
         for amb in (0.0, 0.9):
             v = verify(g, g, pose, ambiguity=amb)
-            expected = float(CONFIDENCE_MODEL(confidence_features(v)))
+            expected = float(CONFIDENCE_MODEL(CONFIDENCE_MODEL.features(v)))
             assert v["confidence"] == pytest.approx(expected, abs=1e-6), (pose, amb)
     ratios = [verify(g, g, Pose2(dx, 0.0, 0.0))["inlier_ratio"] for dx in (0.0, 0.05, 0.2, 0.4)]
     assert ratios[0] == 1.0 and ratios[0] > ratios[1] > ratios[2] > ratios[3]
@@ -78,12 +82,18 @@ def test_confidence_features_are_the_documented_transforms():
     assert f.tolist() == pytest.approx([math.log(9.0), math.log(0.25), 0.3, math.log(101), math.log(21)])
     empty = confidence_features({"inliers": 0, "overlap_occupied": 0, "occupied_total": 0})
     assert np.isfinite(empty).all()  # clipped, not infinite: a model of it is still a number
-    m = ConfidenceModel(0.0, (1.0, 0.0, 0.0, 0.0, 0.0))
+    # A prior of k agreeing and k disagreeing walls: all of few walls agreeing is weaker evidence.
+    figures = {"inliers": 90, "overlap_occupied": 100, "occupied_total": 400}
+    assert confidence_features(figures, 5.0)[0] == pytest.approx(math.log(95 / 15))
+    few, many = ({"inliers": n, "overlap_occupied": n, "occupied_total": 4 * n} for n in (40, 4000))
+    assert confidence_features(few, 5.0)[0] < confidence_features(many, 5.0)[0]
+    assert confidence_features(few)[0] == confidence_features(many)[0]  # without it, both are perfect
+    m = ConfidenceModel(0.0, (1.0, 0.0, 0.0, 0.0, 0.0), threshold=0.5)
     assert float(m(np.array([0.0] * 5))) == 0.5 and float(m(np.array([1e9, 0, 0, 0, 0]))) == pytest.approx(
         1.0
     )
     with pytest.raises(ValueError, match="5 weights"):
-        ConfidenceModel(0.0, (1.0,))
+        ConfidenceModel(0.0, (1.0,), threshold=0.5)
 
 
 def test_the_confidence_falls_with_ambiguity_and_rises_with_agreement():
@@ -147,13 +157,13 @@ def test_distance_to_nothing_is_infinite():
 
 def test_check_confidence_refuses_below_the_threshold_only():
     details = {"inlier_ratio": 0.9, "overlap_share": 0.5, "ambiguity": 0.1}
-    check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, "sweep-v0", details))
+    check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, "sweep-v2", details))
     below = DEFAULT_MIN_CONFIDENCE - 0.01
     with pytest.raises(
         AlignmentRefused,
         match=rf"alignment of A and B refused: confidence {below:.3f} < {DEFAULT_MIN_CONFIDENCE:g}",
     ) as exc:
-        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, "sweep-v0", details), what="A and B")
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, "sweep-v2", details), what="A and B")
     assert exc.value.exit_code == 3 and "inlier ratio 0.90" in str(exc.value)
     with pytest.raises(AlignmentRefused) as exc:
         check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.95, "orb-v0"), 0.96)
@@ -162,7 +172,7 @@ def test_check_confidence_refuses_below_the_threshold_only():
         "ambiguity 0.00); the maps may not overlap: give --transform instead"
     )
     with pytest.raises(AlignmentRefused, match=r"overlap share 0\.50, ambiguity 0\.10\); the maps may not"):
-        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.1, "sweep-v0", details))
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.1, "sweep-v2", details))
     check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.5, "orb-v0"), 0.5)
 
 
@@ -182,7 +192,7 @@ def test_maps_with_too_little_wall_are_refused():
 def test_unknown_estimator_and_detector_are_errors():
     g = room()
     with pytest.raises(
-        ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, orb-v0, sift-v0"
+        ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, sweep-v2, orb-v0, sift-v0"
     ):
         estimate(g, g, "fft")
     with pytest.raises(MapValueError, match="detector must be 'orb' or 'sift'"):
@@ -338,14 +348,56 @@ def test_rotation_preselection_keeps_the_true_turn_and_its_right_angles():
     assert align._rotation_candidates(disc, disc, step) is None  # no clear orientation: sweep all
 
 
-@pytest.mark.parametrize("version", ["sweep-v0", "sweep-v1"])
-def test_both_sweeps_find_a_turned_copy(version):
+@pytest.mark.parametrize("version", ["sweep-v0", "sweep-v1", "sweep-v2"])
+def test_every_sweep_finds_a_turned_copy(version):
     g = crop_unknown(room((70, 90)))
     p = Pose2(0.4, -0.3, 0.5)
     al = estimate(g, moved(g, p), version)
     assert al.estimator == version
     assert abs(wrap_angle(al.pose.yaw - p.inverse().yaw)) < 1e-2
-    assert al.confidence >= DEFAULT_MIN_CONFIDENCE
+    assert al.confidence >= min_confidence_for(version)
+
+
+def test_each_estimator_pins_its_confidence_model():
+    """An estimator's confidence is its own model of the figures, and refusal is at that model's
+    threshold: fitting a model for a new estimator leaves the earlier ones' answers as they were."""
+    assert set(ESTIMATOR_CONFIDENCE) == set(align.ESTIMATORS)
+    assert set(ESTIMATOR_CONFIDENCE.values()) <= set(CONFIDENCE_MODELS)
+    g = crop_unknown(room((70, 90)))
+    b = moved(g, Pose2(0.4, -0.3, 0.5))
+    for name in ("sweep-v1", "sweep-v2"):
+        al = estimate(g, b, name)
+        model = CONFIDENCE_MODELS[ESTIMATOR_CONFIDENCE[name]]
+        assert al.confidence == pytest.approx(float(model(model.features(al.details))), abs=1e-6)
+        assert min_confidence_for(name) == model.threshold
+        below = dataclasses.replace(al, confidence=model.threshold - 1e-3)
+        with pytest.raises(AlignmentRefused, match=f"< {model.threshold:g}"):
+            check_confidence(below)  # no threshold given: the estimator's own
+        check_confidence(dataclasses.replace(al, confidence=model.threshold))
+    assert min_confidence_for("orb-v0") == CONFIDENCE_MODELS["confidence-v0"].threshold
+    assert min_confidence_for("my.module:estimator") == DEFAULT_MIN_CONFIDENCE  # a plug-in: the default's
+    assert CONFIDENCE_MODEL == CONFIDENCE_MODELS[ESTIMATOR_CONFIDENCE[align.DEFAULT_ESTIMATOR]]
+
+
+def test_translation_peaks_are_the_best_separated_local_maxima():
+    corr = np.zeros((40, 50), np.float32)
+    corr[10, 10], corr[10, 12], corr[30, 40], corr[20, 25], corr[5, 45] = 9.0, 8.0, 7.0, 3.0, 9.0
+    # The global maximum first (the first in row-major order on a tie); (10, 12) lies within the
+    # separation of (10, 10) and is no peak of its own; (20, 25) is below half the best.
+    assert align._translation_peaks(corr, 1) == [(9.0, (5, 45))]
+    assert align._translation_peaks(corr, 3) == [(9.0, (5, 45)), (9.0, (10, 10)), (7.0, (30, 40))]
+    assert align._translation_peaks(corr, 2) == [(9.0, (5, 45)), (9.0, (10, 10))]
+    assert align._translation_peaks(-np.ones((4, 4), np.float32), 3) == [(-1.0, (0, 0))]
+
+
+def test_sweep_v2_keeps_several_shifts_of_each_rotation_and_v1_one():
+    g = room((70, 90))
+    b = moved(g, Pose2(0.35, -0.25, math.radians(30.0)))
+    one = align._sweep(g, b, g.resolution_m, align.SWEEPS["sweep-v1"])
+    several = align._sweep(g, b, g.resolution_m, align.SWEEPS["sweep-v2"])
+    assert len(one) == align.SWEEP_CANDIDATES
+    assert align.SWEEP_CANDIDATES < len(several) <= 3 * align.SWEEP_CANDIDATES
+    assert several[0] == one[0]  # the best pose of the best rotation leads either way
 
 
 @pytest.mark.parametrize(

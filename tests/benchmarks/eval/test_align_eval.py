@@ -11,7 +11,7 @@ from benchmarks.bench import placement
 from benchmarks.eval import align as ev
 from benchmarks.eval.config import ALIGN_WORLDS, AlignEvalConfig
 from mapping import ConfigError, Pose2
-from merge.align import CONFIDENCE_FEATURES, CONFIDENCE_SIGNS, ConfidenceModel, verify
+from merge.align import CONFIDENCE_FEATURES, CONFIDENCE_SIGNS, ConfidenceModel, min_confidence_for, verify
 from tests.conftest import REAL_MAPS, room, run_cli
 
 
@@ -62,7 +62,7 @@ def test_windows_overlap_or_lie_apart_as_asked():
 
 
 def _row(features, correct, *, part="calibration", est="e", shared=0.5, refuse=False, conf=None):
-    model = ConfidenceModel(0.0, (1.0, 0.0, 0.0, 0.0, 0.0))
+    model = ConfidenceModel(0.0, (1.0, 0.0, 0.0, 0.0, 0.0), threshold=0.5)
     return {
         "part": part,
         "estimator": est,
@@ -116,7 +116,7 @@ def test_cross_slam_pairs_are_judged_both_ways():
         return {
             "kind": "cross-slam",
             "case": case,
-            "estimator": "e",
+            "estimator": "orb-v0",
             "part": "test",
             "pose": pose,
             "confidence": conf,
@@ -124,9 +124,10 @@ def test_cross_slam_pairs_are_judged_both_ways():
 
     ab = Pose2(1.0, 0.5, 0.3)
     back = ab.inverse()
-    rows = [cs("a+b", list(ab)), cs("b+a", [back.x + 0.1, back.y, back.yaw])]
-    (r,) = ev.consistency(rows, 0.7)
-    assert r["case"] == "a+b" and r["accepted"] == [True, True]
+    below = min_confidence_for("orb-v0") - 0.01
+    rows = [cs("a+b", list(ab)), cs("b+a", [back.x + 0.1, back.y, back.yaw], conf=below)]
+    (r,) = ev.consistency(rows)  # each accepted at its estimator's own threshold
+    assert r["case"] == "a+b" and r["accepted"] == [True, False]
     assert r["disagreement_m"] == pytest.approx(0.1, abs=1e-9) and r["disagreement_deg"] < 1e-9
 
 
@@ -139,13 +140,16 @@ def test_bad_settings_are_refused():
 
 @pytest.mark.skipif(not REAL_MAPS.is_dir(), reason="needs ../shared/real_maps")
 def test_real_cases_are_labelled_and_estimated():
-    """A real map's turned copy, its windows, and a pair of different buildings, with orb-v0."""
+    """A real map's turned copy, its windows (overlapping, apart and touching), and a pair of
+    different buildings, with orb-v0."""
     config = AlignEvalConfig(estimators=("orb-v0",))
     jobs = [j for j in ev.jobs(config) if j["group"] == "lfz_robot_navigation" and "karto" in j["names"][0]]
     rows = {r["kind"]: r for j in jobs if j["kind"] != "cross-slam" for r in ev.run_job(j)}
-    assert set(rows) == {"rigid", "window", "window-apart"}
+    assert set(rows) == {"rigid", "window", "window-apart", "window-touching"}
     assert rows["rigid"]["shared"] == 1.0 and rows["rigid"]["correct"] is True
-    assert rows["window-apart"]["must_refuse"] and rows["window-apart"]["correct"] is False
+    for kind in ("window-apart", "window-touching"):
+        assert rows[kind]["must_refuse"] and rows[kind]["correct"] is False
+    assert 0.0 < rows["window-touching"]["shared"] < ev.REFUSE_BELOW_SHARED  # they meet along the cut
     assert 0.02 < rows["window"]["shared"] < 1.0
     assert len(rows["rigid"]["features"]) == len(CONFIDENCE_FEATURES)
     untimed = lambda rows: [{k: v for k, v in r.items() if k != "time_s"} for r in rows]  # noqa: E731
