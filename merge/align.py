@@ -115,7 +115,7 @@ class ConfidenceModel:
 CONFIDENCE_MODELS = {
     "confidence-v0": ConfidenceModel(-4.795, (1.954, 0.0, -0.473, 0.0, 0.117), threshold=0.72),
     "confidence-v1": ConfidenceModel(
-        -11.182, (1.472, 0.0, -2.558, 1.133, 0.036), threshold=0.78, inlier_prior=5.0
+        -9.946, (1.738, 0.0, -2.857, 0.858, 0.087), threshold=0.8, inlier_prior=5.0
     ),
 }
 #: The confidence model each built-in estimator pins.
@@ -170,7 +170,12 @@ class SweepConfig:
     candidates (more than one finds the true shift among repeated structure,
     where a larger overlap at a wrong shift correlates better);
     ``conflict_weight``: what a wall on the other map's free space costs in the
-    candidates' ranking, against one agreeing wall (:func:`_score`).
+    candidates' ranking, against one agreeing wall (:func:`_score`);
+    ``slide``: the answer moved both ways along the direction its agreeing walls
+    pin least (:func:`_weakest_direction`), by twice the distance that makes
+    poses clearly different, counts as a clearly different pose: two maps that
+    only touch along a wall, or share one long aisle, explain each other as
+    well slid along it, which the ambiguity then says.
     The confidence model a version pins is in :data:`ESTIMATOR_CONFIDENCE`.
     """
 
@@ -186,6 +191,7 @@ class SweepConfig:
     kept: int | None
     translations: int = 1
     conflict_weight: float = 1.0
+    slide: bool = False
 
 
 _SWEEP_V0 = SweepConfig(
@@ -221,7 +227,9 @@ SWEEPS = {
         _SWEEP_V1,
         # Finds the true shift among repeated structure, and the truth among a point-symmetric
         # world's twins; chosen on the calibration part of the labelled set (docs/merge.md).
-        dataclasses.replace(_SWEEP_V1, id="sweep-v2", kept=5, translations=3, conflict_weight=5.0),
+        dataclasses.replace(
+            _SWEEP_V1, id="sweep-v2", kept=5, translations=3, conflict_weight=5.0, slide=True
+        ),
     )
 }
 
@@ -267,23 +275,58 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
     Isolated occupied cells (noise specks, not walls) are left out everywhere.
     Both grids must have the same resolution.
     """
+    w = _placed_walls(a, b, pose)
+    return {
+        "inliers": w.inliers,
+        "overlap_occupied": int((w.b_occ & a.known).sum() + (w.a_occ & w.bw.known).sum()),
+        "conflicts": w.conflicts(a),
+        "occupied_total": int(w.a_occ.sum() + _structure(b.occupied).sum()),
+        "constraint": _constraint(w.b_occ, w.near_a) + _constraint(w.a_occ, w.near_b),
+    }
+
+
+@dataclass(frozen=True)
+class _PlacedWalls:
+    """B placed on A's grid (``bw``), both maps' walls, their distance fields, and the walls of
+    each map that lie in the other's known area near its walls (``near_a``: B's, ``near_b``: A's)."""
+
+    bw: OccupancyGrid
+    a_occ: np.ndarray
+    b_occ: np.ndarray
+    d_a: np.ndarray
+    d_b: np.ndarray
+    near_a: np.ndarray
+    near_b: np.ndarray
+
+    @property
+    def inliers(self) -> int:
+        return int(self.near_a.sum() + self.near_b.sum())
+
+    def conflicts(self, a: OccupancyGrid) -> int:
+        """Walls of either map on the other's free space, away from its walls."""
+        return int(
+            (self.b_occ & a.free & (self.d_a > INLIER_RADIUS_CELLS)).sum()
+            + (self.a_occ & self.bw.free & (self.d_b > INLIER_RADIUS_CELLS)).sum()
+        )
+
+
+def _placed_walls(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> _PlacedWalls:
     bw = resample_onto(b, a.spec, pose)
     a_occ, b_occ = _structure(a.occupied), _structure(bw.occupied)
     d_a, d_b = _distance_to(a_occ), _distance_to(b_occ)
-    in_a, in_b = b_occ & a.known, a_occ & bw.known
-    near_a, near_b = in_a & (d_a <= INLIER_RADIUS_CELLS), in_b & (d_b <= INLIER_RADIUS_CELLS)
-    inl = int(near_a.sum() + near_b.sum())
-    conflicts = int(
-        (b_occ & a.free & (d_a > INLIER_RADIUS_CELLS)).sum()
-        + (a_occ & bw.free & (d_b > INLIER_RADIUS_CELLS)).sum()
-    )
-    return {
-        "inliers": inl,
-        "overlap_occupied": int(in_a.sum() + in_b.sum()),
-        "conflicts": conflicts,
-        "occupied_total": int(a_occ.sum() + _structure(b.occupied).sum()),
-        "constraint": _constraint(b_occ, near_a) + _constraint(a_occ, near_b),
-    }
+    near_a = b_occ & a.known & (d_a <= INLIER_RADIUS_CELLS)
+    near_b = a_occ & bw.known & (d_b <= INLIER_RADIUS_CELLS)
+    return _PlacedWalls(bw, a_occ, b_occ, d_a, d_b, near_a, near_b)
+
+
+def _weakest_direction(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> np.ndarray:
+    """The unit direction (A's frame) along which the agreeing walls pin B's position least: along
+    the walls, where they all run one way (:func:`_constraint`)."""
+    w = _placed_walls(a, b, pose)
+    m = _normal_matrix(w.b_occ, w.near_a) + _normal_matrix(w.a_occ, w.near_b)
+    vx, vy = np.linalg.eigh(m)[1][:, 0]  # grid axes: columns, then rows (row 0 at the bottom)
+    c, s = math.cos(a.origin.yaw), math.sin(a.origin.yaw)
+    return np.array([c * vx - s * vy, s * vx + c * vy])
 
 
 def _normal_directions(walls: np.ndarray) -> np.ndarray:
@@ -302,12 +345,16 @@ def _constraint(walls: np.ndarray, where: np.ndarray) -> float:
     Walls that all run one way (a corridor) pin nothing along them, however many
     agree: the degeneracy that ICP analyses by the same matrix.
     """
+    return max(0.0, float(np.linalg.eigvalsh(_normal_matrix(walls, where))[0]))
+
+
+def _normal_matrix(walls: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """The sum of the outer products of the unit normals of the walls at ``where`` (grid axes)."""
     if not where.any():
-        return 0.0
+        return np.zeros((2, 2))
     theta = _normal_directions(walls)[where]
     c, s = np.cos(theta), np.sin(theta)
-    m = np.array([[c @ c, c @ s], [c @ s, s @ s]], np.float64)
-    return max(0.0, float(np.linalg.eigvalsh(m)[0]))
+    return np.array([[c @ c, c @ s], [c @ s, s @ s]], np.float64)
 
 
 def _structure(occupied: np.ndarray) -> np.ndarray:
@@ -318,9 +365,11 @@ def _structure(occupied: np.ndarray) -> np.ndarray:
     return occupied & (counts >= 2)
 
 
-def _score(agreement: dict, conflict_weight: float = 1.0) -> float:
-    """The figure candidates are ranked by: agreeing walls minus ``conflict_weight`` per conflicting one."""
-    return float(agreement["inliers"] - conflict_weight * agreement["conflicts"])
+def _score(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, conflict_weight: float = 1.0) -> float:
+    """The figure candidates are ranked by: agreeing walls minus ``conflict_weight`` per conflicting
+    one (:func:`overlap_agreement`'s counts, without the constraint it costs most to compute)."""
+    w = _placed_walls(a, b, pose)
+    return float(w.inliers - conflict_weight * w.conflicts(a))
 
 
 def confidence_features(figures: dict, inlier_prior: float = 0.0) -> np.ndarray:
@@ -721,11 +770,9 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     for level, (ga, gb) in enumerate(pyramid):
         candidates = [_refine(ga, gb, pose, cfg.max_points, cfg.xtol, cfg.ftol) for pose in candidates]
         if level == 0 and cfg.kept is not None:  # the best explained at the coarsest level go on
-            candidates = sorted(
-                candidates, key=lambda p: -_score(overlap_agreement(ga, gb, p), cfg.conflict_weight)
-            )[: cfg.kept]
+            candidates = sorted(candidates, key=lambda p: -_score(ga, gb, p, cfg.conflict_weight))[: cfg.kept]
     refined = [
-        (_score(overlap_agreement(a, b, p), cfg.conflict_weight), p)
+        (_score(a, b, p, cfg.conflict_weight), p)
         for p in (_refine(a, b, q, cfg.max_points, cfg.xtol, cfg.ftol) for q in candidates)
     ]
     refined.sort(key=lambda sp: -sp[0])
@@ -736,6 +783,11 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     # conflicting walls), relative to the best; a figure of the maps alone, so that the
     # confidence model can be fitted on it.
     distinct = [(s, p) for s, p in refined[1:] if _distinct(best, p, centre, tol_m)]
+    if cfg.slide:  # the answer slid along the walls, where they pin it least, competes too
+        step = 2 * tol_m * _weakest_direction(a, b, best)
+        slid = [Pose2(best.x + k * step[0], best.y + k * step[1], best.yaw) for k in (-1, 1)]
+        distinct += [(_score(a, b, p, cfg.conflict_weight), p) for p in slid]
+        distinct.sort(key=lambda sp: -sp[0])
     ambiguity = max(s for s, _ in distinct) / best_score if distinct and best_score > 0 else 0.0
     model = confidence_model(cfg.id)
     ver = verify(a, b, best, ambiguity=min(max(ambiguity, 0.0), 1.0), model=model)

@@ -10,6 +10,7 @@ executor or on scheduling.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,8 +76,17 @@ SCENARIOS["unknown-poses-v0"] = Scenario(
     "graph-v1",
     ("sweep-v1", "sweep-v0", "orb-v0"),
 )
+#: The same, with sweep-v2 (the default estimator since) beside sweep-v1 and orb-v0.
+SCENARIOS["unknown-poses-v1"] = dataclasses.replace(
+    SCENARIOS["unknown-poses-v0"],
+    id="unknown-poses-v1",
+    description="three robots, poses unknown: placed from their maps (graph-v1, lived-in worlds; "
+    "sweep-v2, the default estimator)",
+    estimators=("sweep-v2", "sweep-v1", "orb-v0"),
+)
 #: Scenarios are appended to a preset, never inserted: a trial's seeds depend on its place in it.
-_QUICK = (*(s for s in SCENARIOS if s.endswith("-v2")), "unknown-poses-v0")
+#: unknown-poses-v1 took unknown-poses-v0's place, so it has its seeds and maps.
+_QUICK = (*(s for s in SCENARIOS if s.endswith("-v2")), "unknown-poses-v1")
 
 
 @dataclass(frozen=True)

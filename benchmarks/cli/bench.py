@@ -46,7 +46,7 @@ def bench(
             "--estimate",
             help="Place every scenario's maps with estimators (--estimator, default "
             f"{DEFAULT_ESTIMATOR}) instead of the true transforms. Scenarios of unknown poses "
-            "(unknown-poses-v0) always do.",
+            "(unknown-poses-v0, unknown-poses-v1) always do.",
         ),
     ] = False,
     estimator: Annotated[

@@ -136,7 +136,8 @@ def test_overlap_agreement_counts_inliers_conflicts_and_leaves_specks_out():
     assert agr["overlap_occupied"] == 60  # everything lies in the other map's known area
     assert agr["inliers"] == 20 + 20  # A's wall near B's at 11, B's at 11 near A's
     assert agr["conflicts"] == 20  # B's wall at 20 lies on A's free space, far from its walls
-    assert align._score(agr) == 20.0
+    assert align._score(a, b, Pose2(0.0, 0.0, 0.0)) == 20.0  # the ranking: agreeing minus conflicting
+    assert align._score(a, b, Pose2(0.0, 0.0, 0.0), conflict_weight=5.0) == 40 - 5 * 20
 
 
 def test_structure_needs_an_occupied_neighbour():
@@ -377,6 +378,55 @@ def test_each_estimator_pins_its_confidence_model():
     assert min_confidence_for("orb-v0") == CONFIDENCE_MODELS["confidence-v0"].threshold
     assert min_confidence_for("my.module:estimator") == DEFAULT_MIN_CONFIDENCE  # a plug-in: the default's
     assert CONFIDENCE_MODEL == CONFIDENCE_MODELS[ESTIMATOR_CONFIDENCE[align.DEFAULT_ESTIMATOR]]
+
+
+@pytest.mark.parametrize("origin_yaw", [0.0, 0.7])
+def test_the_weakest_direction_runs_along_a_corridors_walls(origin_yaw):
+    """Two long parallel walls pin nothing along them: the weakest direction is the walls' own, in A's
+    frame whatever the grid's turn in it; a room's walls of both directions pin both."""
+    d = np.full((40, 200), -1)
+    d[10:30, :] = 0
+    d[10, :] = d[29, :] = 100
+    corridor = OccupancyGrid.from_trinary(d, 0.05, Pose2(1.0, -2.0, origin_yaw))
+    v = align._weakest_direction(corridor, corridor, Pose2(0.0, 0.0, 0.0))
+    along = np.array([math.cos(origin_yaw), math.sin(origin_yaw)])
+    assert np.linalg.norm(v) == pytest.approx(1.0) and abs(v @ along) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_a_piece_of_a_corridor_is_ambiguous_and_refused_a_room_copy_is_not():
+    """Slid along a corridor, a piece of it fits as well: sweep-v2 says so and refuses it."""
+    d = np.full((40, 300), -1)
+    d[10:30, :] = 0
+    d[10, :] = d[29, :] = d[10:30, 0] = 100
+    corridor = OccupancyGrid.from_trinary(d, 0.05)
+    piece = OccupancyGrid.from_trinary(d[:, 150:230].copy(), 0.05)
+    al = estimate(corridor, piece, "sweep-v2")
+    assert al.details["ambiguity"] > 0.9 and al.confidence < min_confidence_for("sweep-v2")
+    g = crop_unknown(room((70, 90)))
+    copy = estimate(g, moved(g, Pose2(0.4, -0.3, 0.5)), "sweep-v2")
+    assert copy.details["ambiguity"] < 0.5 and copy.confidence >= min_confidence_for("sweep-v2")
+
+
+def test_sweep_v2_counts_its_answer_slid_along_its_weakest_direction(monkeypatch):
+    """The slide's two poses are scored as clearly different poses: with the slide, a walls-one-way
+    answer's ambiguity is at least how well its slid poses explain the maps."""
+    d = np.full((40, 300), -1)
+    d[10:30, :] = 0
+    d[10, :] = d[29, :] = 100
+    corridor = OccupancyGrid.from_trinary(d, 0.05)
+    seen: list[Pose2] = []
+    real = align._weakest_direction
+
+    def spy(a, b, pose):
+        seen.append(pose)
+        return real(a, b, pose)
+
+    monkeypatch.setattr(align, "_weakest_direction", spy)
+    al = align.estimate_sweep(corridor, corridor, align.SWEEPS["sweep-v2"])
+    assert seen == [al.pose]  # probed once, at the answer
+    v1 = align.estimate_sweep(corridor, corridor, align.SWEEPS["sweep-v1"])
+    assert seen == [al.pose]  # sweep-v1 has no slide
+    assert al.details["ambiguity"] > 0.9 and v1.pose is not None
 
 
 def test_translation_peaks_are_the_best_separated_local_maxima():

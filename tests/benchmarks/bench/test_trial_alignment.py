@@ -48,13 +48,14 @@ def test_estimated_trial_records_its_alignment_and_keeps_the_true_mask():
 def test_unknown_poses_give_one_trial_per_estimator_on_the_same_seeds():
     sc = get_scenario("unknown-poses-v0")
     assert sc.estimators == ("sweep-v1", "sweep-v0", "orb-v0") and sc.mapper == "graph-v1" and sc.robots == 3
-    assert "unknown-poses-v0" in get_preset("quick").scenarios
-    specs = expand(get_preset("quick"), scenarios=("unknown-poses-v0",), estimators=("orb-v0", "x.py:f"))
+    assert get_scenario("unknown-poses-v1").estimators == ("sweep-v2", "sweep-v1", "orb-v0")
+    assert "unknown-poses-v1" in get_preset("quick").scenarios
+    specs = expand(get_preset("quick"), scenarios=("unknown-poses-v1",), estimators=("orb-v0", "x.py:f"))
     by_index: dict[int, list] = {}
     for s in specs:
         by_index.setdefault(s.index, []).append(s)
     for twins in by_index.values():
-        assert [s.estimator for s in twins] == ["sweep-v1", "sweep-v0", "orb-v0", "x.py:f"]
+        assert [s.estimator for s in twins] == ["sweep-v2", "sweep-v1", "orb-v0", "x.py:f"]
         assert len({(s.world_seed, s.seed, s.noise_levels) for s in twins}) == 1
     assert len({s.key for s in specs}) == len(specs)
     # Known poses stay known unless every scenario is estimated.
@@ -69,8 +70,23 @@ def test_adding_unknown_poses_to_quick_kept_the_other_scenarios_seeds():
     """The quick preset's earlier scenarios keep their seeds: the new scenario was appended."""
     quick = get_preset("quick")
     old = expand(dataclasses.replace(quick, scenarios=quick.scenarios[:-1]))
-    new = [s for s in expand(quick) if s.scenario != "unknown-poses-v0"]
+    new = [s for s in expand(quick) if s.scenario != "unknown-poses-v1"]
     assert [(s.key, s.seed, s.world_seed) for s in old] == [(s.key, s.seed, s.world_seed) for s in new]
+
+
+def test_unknown_poses_v1_took_v0s_place_in_quick_and_so_its_maps():
+    """sweep-v1 and orb-v0 place the very maps in quick that they placed before v1 came."""
+    quick = get_preset("quick")
+    before = dataclasses.replace(quick, scenarios=(*quick.scenarios[:-1], "unknown-poses-v0"))
+
+    def sims(preset, estimators):
+        return [
+            (s.index, s.world, s.seed, s.world_seed, s.noise_levels, s.estimator)
+            for s in expand(preset)
+            if s.estimator in estimators
+        ]
+
+    assert sims(before, ("sweep-v1", "orb-v0")) == sims(quick, ("sweep-v1", "orb-v0"))
 
 
 def test_a_plugin_estimator_and_rule_run_in_the_benchmark_and_are_checked_first(tmp_path):
