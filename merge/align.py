@@ -15,12 +15,14 @@ of the YAML origins). The estimators:
   occupied cells. Unlike features, walls drawn at slightly different
   thickness or with different noise by different SLAM systems still
   correlate, which is where feature matching fails.
-* ``sweep-v1``: the same search made several times faster (:data:`SWEEPS`
-  says how), chiefly by sweeping only the rotations that the walls'
-  orientations allow.
-* ``sweep-v2`` (the default): ``sweep-v1`` that keeps several translations per
-  rotation, so that the true shift survives among repeated structure, and
-  ranks its candidates with conflicting walls weighing more than agreeing ones.
+* ``sweep-v1`` (the default): the same search made several times faster
+  (:data:`SWEEPS` says how), chiefly by sweeping only the rotations that the
+  walls' orientations allow.
+* ``sweep-v2``: ``sweep-v1`` that keeps several translations per rotation, so
+  that the true shift survives among repeated structure, ranks its candidates
+  with conflicting walls weighing more than agreeing ones, and counts its
+  answer slid along the walls as a rival. Not the default: on the quick
+  benchmark it placed fewer maps right, and it is slower (docs/merge.md).
 
 Whatever found the pose, :func:`verify` judges it the same way: how many of
 the walls in the overlap agree, how much of the maps the overlap holds, how
@@ -59,7 +61,7 @@ from mapping import (
 from merge.plugins import ESTIMATOR_GROUP, load_plugin
 
 #: The estimator ``gridmerge align`` and ``merge --estimate`` use unless told otherwise.
-DEFAULT_ESTIMATOR = "sweep-v2"
+DEFAULT_ESTIMATOR = "sweep-v1"
 #: Maps with fewer occupied cells than this are refused: too little wall to align on.
 MIN_WALL_CELLS = 20
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
@@ -226,7 +228,7 @@ SWEEPS = {
         _SWEEP_V0,
         _SWEEP_V1,
         # Finds the true shift among repeated structure, and the truth among a point-symmetric
-        # world's twins; chosen on the calibration part of the labelled set (docs/merge.md).
+        # world's twins; how its settings were chosen is in docs/merge.md.
         dataclasses.replace(
             _SWEEP_V1, id="sweep-v2", kept=5, translations=3, conflict_weight=5.0, slide=True
         ),
@@ -377,10 +379,10 @@ def confidence_features(figures: dict, inlier_prior: float = 0.0) -> np.ndarray:
 
     The inlier ratio enters as a logit and the overlap as logarithms, so that
     the model sees a ratio of 0.99 as far better than 0.95. With an
-    ``inlier_prior`` of k the ratio is (inliers + k) / (overlap + 2k) (0 without
-    any overlap): every
-    wall agreeing over a short overlap (two maps that only touch along a wall)
-    is weaker evidence than nearly every wall over a long one.
+    ``inlier_prior`` of k the ratio is (inliers + k) / (overlap + 2k), and 0
+    without any overlap: every wall agreeing over a short overlap (two maps
+    that only touch along a wall) is weaker evidence than nearly every wall
+    over a long one.
     """
     n = figures["overlap_occupied"]
     k = inlier_prior

@@ -76,12 +76,12 @@ SCENARIOS["unknown-poses-v0"] = Scenario(
     "graph-v1",
     ("sweep-v1", "sweep-v0", "orb-v0"),
 )
-#: The same, with sweep-v2 (the default estimator since) beside sweep-v1 and orb-v0.
+#: The same, with sweep-v2 beside sweep-v1 (the default) and orb-v0.
 SCENARIOS["unknown-poses-v1"] = dataclasses.replace(
     SCENARIOS["unknown-poses-v0"],
     id="unknown-poses-v1",
     description="three robots, poses unknown: placed from their maps (graph-v1, lived-in worlds; "
-    "sweep-v2, the default estimator)",
+    "with sweep-v2)",
     estimators=("sweep-v2", "sweep-v1", "orb-v0"),
 )
 #: Scenarios are appended to a preset, never inserted: a trial's seeds depend on its place in it.

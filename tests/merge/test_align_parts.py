@@ -158,13 +158,13 @@ def test_distance_to_nothing_is_infinite():
 
 def test_check_confidence_refuses_below_the_threshold_only():
     details = {"inlier_ratio": 0.9, "overlap_share": 0.5, "ambiguity": 0.1}
-    check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, "sweep-v2", details))
+    check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, "sweep-v1", details))
     below = DEFAULT_MIN_CONFIDENCE - 0.01
     with pytest.raises(
         AlignmentRefused,
         match=rf"alignment of A and B refused: confidence {below:.3f} < {DEFAULT_MIN_CONFIDENCE:g}",
     ) as exc:
-        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, "sweep-v2", details), what="A and B")
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, "sweep-v1", details), what="A and B")
     assert exc.value.exit_code == 3 and "inlier ratio 0.90" in str(exc.value)
     with pytest.raises(AlignmentRefused) as exc:
         check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.95, "orb-v0"), 0.96)
@@ -173,7 +173,7 @@ def test_check_confidence_refuses_below_the_threshold_only():
         "ambiguity 0.00); the maps may not overlap: give --transform instead"
     )
     with pytest.raises(AlignmentRefused, match=r"overlap share 0\.50, ambiguity 0\.10\); the maps may not"):
-        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.1, "sweep-v2", details))
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.1, "sweep-v1", details))
     check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.5, "orb-v0"), 0.5)
 
 

@@ -27,8 +27,8 @@ def test_align_prints_the_transform_its_confidence_and_alternatives(tmp_path, ca
     code, out, err = run_cli(["align", str(a), str(b), "--json", "--overlay", str(overlay)], capsys)
     assert code == 0, err
     doc = json.loads(out)
-    assert doc["reference"] == str(a) and doc["estimator"] == "sweep-v2"
-    assert doc["min_confidence"] == min_confidence_for("sweep-v2")  # the default: the estimator's own
+    assert doc["reference"] == str(a) and doc["estimator"] == "sweep-v1"
+    assert doc["min_confidence"] == min_confidence_for("sweep-v1")  # the default: the estimator's own
     [row] = doc["maps"]
     true = p.inverse()
     t = row["transform"]

@@ -11,7 +11,14 @@ from benchmarks.bench import placement
 from benchmarks.eval import align as ev
 from benchmarks.eval.config import ALIGN_WORLDS, AlignEvalConfig
 from mapping import ConfigError, Pose2
-from merge.align import CONFIDENCE_FEATURES, CONFIDENCE_SIGNS, ConfidenceModel, min_confidence_for, verify
+from merge.align import (
+    CONFIDENCE_FEATURES,
+    CONFIDENCE_MODELS,
+    CONFIDENCE_SIGNS,
+    ConfidenceModel,
+    min_confidence_for,
+    verify,
+)
 from tests.conftest import REAL_MAPS, room, run_cli
 
 
@@ -92,6 +99,28 @@ def test_the_fit_recovers_a_logistic_law_and_keeps_the_signs():
     # A law against a sign is held at zero, not learnt.
     flipped = [r | {"correct": not r["correct"]} for r in rows]
     assert ev.fit_confidence(flipped).weights[0] == 0.0
+
+
+def test_each_confidence_version_is_refitted_on_its_own_estimators_only():
+    """confidence-v1 learns sweep-v2's law, confidence-v0 its estimators' opposite one; a plug-in's
+    rows are fitted on by neither; each fit carries its threshold and its version's inlier prior."""
+    rng = np.random.default_rng(1)
+    rows = []
+    for est, sign in (("sweep-v2", 1.0), ("sweep-v1", -1.0), ("orb-v0", -1.0), ("mine.py:f", 1.0)):
+        for _ in range(300):
+            x = rng.normal(0, 1, len(CONFIDENCE_FEATURES))
+            row = _row(x, bool(rng.random() < 1 / (1 + math.exp(-sign * 3.0 * x[0]))), est=est)
+            rows.append(row | {"group": f"world-{len(rows) % 3}"})  # the ridge is chosen by group
+    models = ev.refit(rows, ("sweep-v2", "sweep-v1", "orb-v0", "mine.py:f"))
+    assert set(models) == {"confidence-v0", "confidence-v1"}
+    assert models["confidence-v1"]["estimators"] == ["sweep-v2"]
+    assert models["confidence-v0"]["estimators"] == ["sweep-v1", "orb-v0"]
+    assert models["confidence-v1"]["fitted"]["weights"][0] > 1.0  # sweep-v2's law
+    assert models["confidence-v0"]["fitted"]["weights"][0] == 0.0  # against the sign: held at zero
+    assert (
+        models["confidence-v1"]["fitted"]["inlier_prior"] == CONFIDENCE_MODELS["confidence-v1"].inlier_prior
+    )
+    assert 0.0 < models["confidence-v1"]["fitted"]["threshold"] <= 1.0
 
 
 def test_the_threshold_clears_every_wrong_case_and_the_tally_counts():
