@@ -407,26 +407,26 @@ def test_a_piece_of_a_corridor_is_ambiguous_and_refused_a_room_copy_is_not():
     assert copy.details["ambiguity"] < 0.5 and copy.confidence >= min_confidence_for("sweep-v2")
 
 
-def test_sweep_v2_counts_its_answer_slid_along_its_weakest_direction(monkeypatch):
-    """The slide's two poses are scored as clearly different poses: with the slide, a walls-one-way
-    answer's ambiguity is at least how well its slid poses explain the maps."""
+@pytest.mark.parametrize("slide", [True, False])
+def test_the_slide_alone_makes_a_corridor_piece_ambiguous(monkeypatch, slide):
+    """With the true pose as the only candidate, nothing but the slide can find that the piece fits
+    as well further along the corridor: the ambiguity is high with it and 0 without it."""
     d = np.full((40, 300), -1)
     d[10:30, :] = 0
     d[10, :] = d[29, :] = 100
     corridor = OccupancyGrid.from_trinary(d, 0.05)
-    seen: list[Pose2] = []
-    real = align._weakest_direction
-
-    def spy(a, b, pose):
-        seen.append(pose)
-        return real(a, b, pose)
-
-    monkeypatch.setattr(align, "_weakest_direction", spy)
-    al = align.estimate_sweep(corridor, corridor, align.SWEEPS["sweep-v2"])
-    assert seen == [al.pose]  # probed once, at the answer
-    v1 = align.estimate_sweep(corridor, corridor, align.SWEEPS["sweep-v1"])
-    assert seen == [al.pose]  # sweep-v1 has no slide
-    assert al.details["ambiguity"] > 0.9 and v1.pose is not None
+    piece = OccupancyGrid.from_trinary(d[:, 150:230].copy(), 0.05)
+    truth = Pose2(150 * 0.05, 0.0, 0.0)
+    monkeypatch.setattr(align, "_sweep", lambda a, b, res_m, cfg: [(1.0, truth)])
+    monkeypatch.setattr(align, "_feature_pose", lambda a, b, detector: (None, {}))
+    cfg = dataclasses.replace(align.SWEEPS["sweep-v2"], slide=slide)
+    al = align.estimate_sweep(corridor, piece, cfg)
+    assert abs(al.pose.y) < 0.05 and abs(al.pose.yaw) < 1e-3  # along x nothing pins it
+    if slide:
+        assert al.details["ambiguity"] > 0.9 and al.confidence < min_confidence_for("sweep-v2")
+        assert all(abs(q["y"] - al.pose.y) < 1e-6 for q in al.details["alternatives"])  # slid along x
+    else:
+        assert al.details["ambiguity"] == 0.0 and al.details["alternatives"] == []
 
 
 def test_translation_peaks_are_the_best_separated_local_maxima():
