@@ -95,13 +95,17 @@ class GridSpec:
         >>> spec.world_to_cell(np.array([0.25, 2.75])).tolist()
         [1.5, 2.5]
         """
+        return np.stack(self.world_to_rows_cols(xy_m), axis=-1)
+
+    def world_to_rows_cols(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`world_to_cell` as separate row and column arrays, for hot loops that need them so."""
         xy = np.asarray(xy_m, dtype=np.float64)
         ox, oy, yaw = self.origin
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = xy[..., 0] - ox, xy[..., 1] - oy
         col = (c * dx + s * dy) / self.resolution_m
         row = (-s * dx + c * dy) / self.resolution_m
-        return np.stack([row, col], axis=-1)
+        return row, col
 
     def cell_to_world(self, rc: np.ndarray) -> np.ndarray:
         """World ``(x, y)`` of continuous cell coordinates ``(..., 2)`` as (row, col).

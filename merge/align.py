@@ -277,14 +277,39 @@ def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
     Isolated occupied cells (noise specks, not walls) are left out everywhere.
     Both grids must have the same resolution.
     """
+    return _agreement(_Walls(a), b, pose)
+
+
+def _agreement(a: _Walls, b: OccupancyGrid, pose: Pose2) -> dict:
     w = _placed_walls(a, b, pose)
+    b_normals = _normal_directions(w.b_occ)
     return {
         "inliers": w.inliers,
-        "overlap_occupied": int((w.b_occ & a.known).sum() + (w.a_occ & w.bw.known).sum()),
-        "conflicts": w.conflicts(a),
-        "occupied_total": int(w.a_occ.sum() + _structure(b.occupied).sum()),
-        "constraint": _constraint(w.b_occ, w.near_a) + _constraint(w.a_occ, w.near_b),
+        "overlap_occupied": int((w.b_occ & a.grid.known).sum() + (a.occ & w.bw.known).sum()),
+        "conflicts": w.conflicts(),
+        "occupied_total": int(a.occ.sum() + _structure(b.occupied).sum()),
+        "constraint": _constraint(b_normals, w.near_a) + _constraint(a.normals, w.near_b),
     }
+
+
+@dataclass(frozen=True, eq=False)
+class _Walls:
+    """Map A's walls and what depends on them alone (their distance field and normals): computed
+    once per estimate, however many poses of B are tried against them."""
+
+    grid: OccupancyGrid
+
+    @functools.cached_property
+    def occ(self) -> np.ndarray:
+        return _structure(self.grid.occupied)
+
+    @functools.cached_property
+    def dist(self) -> np.ndarray:
+        return _distance_to(self.occ)
+
+    @functools.cached_property
+    def normals(self) -> np.ndarray:
+        return _normal_directions(self.occ)
 
 
 @dataclass(frozen=True)
@@ -292,10 +317,9 @@ class _PlacedWalls:
     """B placed on A's grid (``bw``), both maps' walls, their distance fields, and the walls of
     each map that lie in the other's known area near its walls (``near_a``: B's, ``near_b``: A's)."""
 
+    a: _Walls
     bw: OccupancyGrid
-    a_occ: np.ndarray
     b_occ: np.ndarray
-    d_a: np.ndarray
     d_b: np.ndarray
     near_a: np.ndarray
     near_b: np.ndarray
@@ -304,30 +328,30 @@ class _PlacedWalls:
     def inliers(self) -> int:
         return int(self.near_a.sum() + self.near_b.sum())
 
-    def conflicts(self, a: OccupancyGrid) -> int:
+    def conflicts(self) -> int:
         """Walls of either map on the other's free space, away from its walls."""
         return int(
-            (self.b_occ & a.free & (self.d_a > INLIER_RADIUS_CELLS)).sum()
-            + (self.a_occ & self.bw.free & (self.d_b > INLIER_RADIUS_CELLS)).sum()
+            (self.b_occ & self.a.grid.free & (self.a.dist > INLIER_RADIUS_CELLS)).sum()
+            + (self.a.occ & self.bw.free & (self.d_b > INLIER_RADIUS_CELLS)).sum()
         )
 
 
-def _placed_walls(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> _PlacedWalls:
-    bw = resample_onto(b, a.spec, pose)
-    a_occ, b_occ = _structure(a.occupied), _structure(bw.occupied)
-    d_a, d_b = _distance_to(a_occ), _distance_to(b_occ)
-    near_a = b_occ & a.known & (d_a <= INLIER_RADIUS_CELLS)
-    near_b = a_occ & bw.known & (d_b <= INLIER_RADIUS_CELLS)
-    return _PlacedWalls(bw, a_occ, b_occ, d_a, d_b, near_a, near_b)
+def _placed_walls(a: _Walls, b: OccupancyGrid, pose: Pose2) -> _PlacedWalls:
+    bw = resample_onto(b, a.grid.spec, pose)
+    b_occ = _structure(bw.occupied)
+    d_b = _distance_to(b_occ)
+    near_a = b_occ & a.grid.known & (a.dist <= INLIER_RADIUS_CELLS)
+    near_b = a.occ & bw.known & (d_b <= INLIER_RADIUS_CELLS)
+    return _PlacedWalls(a, bw, b_occ, d_b, near_a, near_b)
 
 
-def _weakest_direction(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> np.ndarray:
+def _weakest_direction(a: _Walls, b: OccupancyGrid, pose: Pose2) -> np.ndarray:
     """The unit direction (A's frame) along which the agreeing walls pin B's position least: along
     the walls, where they all run one way (:func:`_constraint`)."""
     w = _placed_walls(a, b, pose)
-    m = _normal_matrix(w.b_occ, w.near_a) + _normal_matrix(w.a_occ, w.near_b)
+    m = _normal_matrix(_normal_directions(w.b_occ), w.near_a) + _normal_matrix(a.normals, w.near_b)
     vx, vy = np.linalg.eigh(m)[1][:, 0]  # grid axes: columns, then rows (row 0 at the bottom)
-    c, s = math.cos(a.origin.yaw), math.sin(a.origin.yaw)
+    c, s = math.cos(a.grid.origin.yaw), math.sin(a.grid.origin.yaw)
     return np.array([c * vx - s * vy, s * vx + c * vy])
 
 
@@ -340,21 +364,22 @@ def _normal_directions(walls: np.ndarray) -> np.ndarray:
     return 0.5 * np.arctan2(2 * jxy, jxx - jyy)
 
 
-def _constraint(walls: np.ndarray, where: np.ndarray) -> float:
+def _constraint(normals: np.ndarray, where: np.ndarray) -> float:
     """How well the walls at ``where`` pin a translation down: the smaller eigenvalue of the sum of
-    their unit normals' outer products (about the count of walls across the weakest direction).
+    their unit normals' outer products (about the count of walls across the weakest direction;
+    ``normals``: :func:`_normal_directions` of the walls).
 
     Walls that all run one way (a corridor) pin nothing along them, however many
     agree: the degeneracy that ICP analyses by the same matrix.
     """
-    return max(0.0, float(np.linalg.eigvalsh(_normal_matrix(walls, where))[0]))
+    return max(0.0, float(np.linalg.eigvalsh(_normal_matrix(normals, where))[0]))
 
 
-def _normal_matrix(walls: np.ndarray, where: np.ndarray) -> np.ndarray:
-    """The sum of the outer products of the unit normals of the walls at ``where`` (grid axes)."""
+def _normal_matrix(normals: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """The sum of the outer products of the unit normals at ``where`` (grid axes)."""
     if not where.any():
         return np.zeros((2, 2))
-    theta = _normal_directions(walls)[where]
+    theta = normals[where]
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c @ c, c @ s], [c @ s, s @ s]], np.float64)
 
@@ -367,11 +392,11 @@ def _structure(occupied: np.ndarray) -> np.ndarray:
     return occupied & (counts >= 2)
 
 
-def _score(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, conflict_weight: float = 1.0) -> float:
+def _score(a: _Walls, b: OccupancyGrid, pose: Pose2, conflict_weight: float = 1.0) -> float:
     """The figure candidates are ranked by: agreeing walls minus ``conflict_weight`` per conflicting
     one (:func:`overlap_agreement`'s counts, without the constraint it costs most to compute)."""
     w = _placed_walls(a, b, pose)
-    return float(w.inliers - conflict_weight * w.conflicts(a))
+    return float(w.inliers - conflict_weight * w.conflicts())
 
 
 def confidence_features(figures: dict, inlier_prior: float = 0.0) -> np.ndarray:
@@ -422,7 +447,12 @@ def verify(
     1.0
     """
     a, b = _common_resolution(a, b)
-    agr = overlap_agreement(a, b, pose) | {"ambiguity": float(ambiguity)}
+    return _verify(_Walls(a), b, pose, ambiguity, model)
+
+
+def _verify(a: _Walls, b: OccupancyGrid, pose: Pose2, ambiguity: float, model: ConfidenceModel) -> dict:
+    """:func:`verify` of grids of one resolution, A's walls computed once for many poses."""
+    agr = _agreement(a, b, pose) | {"ambiguity": float(ambiguity)}
     n = agr["overlap_occupied"]
     return {
         "confidence": round(float(model(model.features(agr))), 6),
@@ -693,58 +723,59 @@ def _translation_peaks(corr: np.ndarray, count: int) -> list[tuple[float, tuple[
     return out
 
 
-def _refine(
-    a: OccupancyGrid,
-    b: OccupancyGrid,
-    pose: Pose2,
-    max_points: int = MAX_POINTS,
-    xtol: float = 1e-3,
-    ftol: float = 1e-7,
-) -> Pose2:
-    """Minimise a symmetric robust chamfer cost over (x, y, yaw), at ``a``'s resolution.
+def _refiner(a: OccupancyGrid, b: OccupancyGrid, max_points: int = MAX_POINTS) -> Callable[..., Pose2]:
+    """``refine(pose, xtol=1e-3, ftol=1e-7)``: the pose minimising a symmetric robust chamfer cost
+    over (x, y, yaw), at ``a``'s resolution; the maps' distance fields and points are computed
+    once, for every pose refined at this level.
 
     The cost is the mean over both maps' occupied cells of
     ``d^2 / (d^2 + sigma^2)``, ``d`` the distance (cells) to the other map's
     nearest wall and ``sigma`` 1.5 cells: it pulls walls together yet ignores
     walls that only one map has.
     """
+    import scipy.optimize  # 0.5-0.9 s to import: only when an estimate is refined
+
     res = a.resolution_m
+    spec_a, spec_b = a.spec, b.spec
     dist_a = _distance_to(a.occupied).astype(np.float32)
     dist_b = _distance_to(b.occupied).astype(np.float32)
     pts_a, pts_b = _occupied_points(a, max_points), _occupied_points(b, max_points)
     sigma2 = 1.5**2
-    centre = _apply(pose, pts_b).mean(axis=0)
     radius = max(float(np.sqrt(((pts_b - pts_b.mean(axis=0)) ** 2).sum(axis=1).mean())) / res, 1.0)
 
-    def sample(g: OccupancyGrid, dist: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        rc = g.world_to_cell(xy) - 0.5  # the distance field's values sit at cell centres
-        d = cv2.remap(
+    def sample(spec: GridSpec, dist: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        rows, cols = spec.world_to_rows_cols(xy)
+        d = cv2.remap(  # the distance field's values sit at cell centres
             dist,
-            rc[:, 1].astype(np.float32)[None],
-            rc[:, 0].astype(np.float32)[None],
+            (cols - 0.5).astype(np.float32)[None],
+            (rows - 0.5).astype(np.float32)[None],
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=1e3,
         )[0]
         return d * d / (d * d + sigma2)
 
-    def pose_of(x: np.ndarray) -> Pose2:
+    def refine(pose: Pose2, xtol: float = 1e-3, ftol: float = 1e-7) -> Pose2:
+        centre = _apply(pose, pts_b).mean(axis=0)
         about = Pose2(float(centre[0]), float(centre[1]), 0.0)
-        delta = Pose2(x[0] * res, x[1] * res, x[2] / radius)
-        return about.compose(delta).compose(about.inverse()).compose(pose)
 
-    def cost(x: np.ndarray) -> float:
-        p = pose_of(x)
-        return float(
-            sample(a, dist_a, _apply(p, pts_b)).mean() + sample(b, dist_b, _apply(p.inverse(), pts_a)).mean()
+        def pose_of(x: np.ndarray) -> Pose2:
+            delta = Pose2(x[0] * res, x[1] * res, x[2] / radius)
+            return about.compose(delta).compose(about.inverse()).compose(pose)
+
+        def cost(x: np.ndarray) -> float:
+            p = pose_of(x)
+            return float(
+                sample(spec_a, dist_a, _apply(p, pts_b)).mean()
+                + sample(spec_b, dist_b, _apply(p.inverse(), pts_a)).mean()
+            )
+
+        res_opt = scipy.optimize.minimize(
+            cost, np.zeros(3), method="Powell", options={"xtol": xtol, "ftol": ftol}
         )
+        return pose_of(res_opt.x)
 
-    import scipy.optimize  # 0.5-0.9 s to import: only when an estimate is refined
-
-    res_opt = scipy.optimize.minimize(
-        cost, np.zeros(3), method="Powell", options={"xtol": xtol, "ftol": ftol}
-    )
-    return pose_of(res_opt.x)
+    return refine
 
 
 def _distinct(p: Pose2, q: Pose2, centre: np.ndarray, tol_m: float) -> bool:
@@ -770,12 +801,18 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     swept = len(candidates)
     pyramid = [(resample(a, r), resample(b, r)) for r in levels[:-1]]
     for level, (ga, gb) in enumerate(pyramid):
-        candidates = [_refine(ga, gb, pose, cfg.max_points, cfg.xtol, cfg.ftol) for pose in candidates]
+        refine = _refiner(ga, gb, cfg.max_points)
+        candidates = [refine(pose, cfg.xtol, cfg.ftol) for pose in candidates]
         if level == 0 and cfg.kept is not None:  # the best explained at the coarsest level go on
-            candidates = sorted(candidates, key=lambda p: -_score(ga, gb, p, cfg.conflict_weight))[: cfg.kept]
+            walls = _Walls(ga)
+            candidates = sorted(candidates, key=lambda p: -_score(walls, gb, p, cfg.conflict_weight))[
+                : cfg.kept
+            ]
+    refine = _refiner(a, b, cfg.max_points)
+    walls = _Walls(a)
     refined = [
-        (_score(a, b, p, cfg.conflict_weight), p)
-        for p in (_refine(a, b, q, cfg.max_points, cfg.xtol, cfg.ftol) for q in candidates)
+        (_score(walls, b, p, cfg.conflict_weight), p)
+        for p in (refine(q, cfg.xtol, cfg.ftol) for q in candidates)
     ]
     refined.sort(key=lambda sp: -sp[0])
     best_score, best = refined[0]
@@ -786,20 +823,19 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     # confidence model can be fitted on it.
     distinct = [(s, p) for s, p in refined[1:] if _distinct(best, p, centre, tol_m)]
     if cfg.slide:  # the answer slid along the walls, where they pin it least, competes too
-        step = 2 * tol_m * _weakest_direction(a, b, best)
+        step = 2 * tol_m * _weakest_direction(walls, b, best)
         slid = [Pose2(best.x + k * step[0], best.y + k * step[1], best.yaw) for k in (-1, 1)]
-        distinct += [(_score(a, b, p, cfg.conflict_weight), p) for p in slid]
+        distinct += [(_score(walls, b, p, cfg.conflict_weight), p) for p in slid]
         distinct.sort(key=lambda sp: -sp[0])
     ambiguity = max(s for s, _ in distinct) / best_score if distinct and best_score > 0 else 0.0
     model = confidence_model(cfg.id)
-    ver = verify(a, b, best, ambiguity=min(max(ambiguity, 0.0), 1.0), model=model)
+    ver = _verify(walls, b, best, min(max(ambiguity, 0.0), 1.0), model)
     # The clearly different poses, best explained first: what a user checks when an answer is ambiguous.
     alternatives: list[dict] = []
     for _, p in distinct:
         if all(_distinct(Pose2(q["x"], q["y"], q["yaw"]), p, centre, tol_m) for q in alternatives):
-            alternatives.append(
-                {"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": verify(a, b, p, model=model)["confidence"]}
-            )
+            conf = _verify(walls, b, p, 0.0, model)["confidence"]
+            alternatives.append({"x": p.x, "y": p.y, "yaw": p.yaw, "confidence": conf})
         if len(alternatives) == ALTERNATIVES:
             break
     details = {

@@ -136,8 +136,9 @@ def test_overlap_agreement_counts_inliers_conflicts_and_leaves_specks_out():
     assert agr["overlap_occupied"] == 60  # everything lies in the other map's known area
     assert agr["inliers"] == 20 + 20  # A's wall near B's at 11, B's at 11 near A's
     assert agr["conflicts"] == 20  # B's wall at 20 lies on A's free space, far from its walls
-    assert align._score(a, b, Pose2(0.0, 0.0, 0.0)) == 20.0  # the ranking: agreeing minus conflicting
-    assert align._score(a, b, Pose2(0.0, 0.0, 0.0), conflict_weight=5.0) == 40 - 5 * 20
+    walls = align._Walls(a)
+    assert align._score(walls, b, Pose2(0.0, 0.0, 0.0)) == 20.0  # the ranking: agreeing minus conflicting
+    assert align._score(walls, b, Pose2(0.0, 0.0, 0.0), conflict_weight=5.0) == 40 - 5 * 20
 
 
 def test_structure_needs_an_occupied_neighbour():
@@ -388,7 +389,7 @@ def test_the_weakest_direction_runs_along_a_corridors_walls(origin_yaw):
     d[10:30, :] = 0
     d[10, :] = d[29, :] = 100
     corridor = OccupancyGrid.from_trinary(d, 0.05, Pose2(1.0, -2.0, origin_yaw))
-    v = align._weakest_direction(corridor, corridor, Pose2(0.0, 0.0, 0.0))
+    v = align._weakest_direction(align._Walls(corridor), corridor, Pose2(0.0, 0.0, 0.0))
     along = np.array([math.cos(origin_yaw), math.sin(origin_yaw)])
     assert np.linalg.norm(v) == pytest.approx(1.0) and abs(v @ along) == pytest.approx(1.0, abs=1e-3)
 
@@ -458,7 +459,7 @@ def test_refine_converges_from_a_nearby_pose(offset):
     p = Pose2(0.4, -0.3, 0.5)
     b = moved(g, p)
     true = p.inverse()
-    got = align._refine(g, b, true.compose(offset))
+    got = align._refiner(g, b)(true.compose(offset))
     assert abs(wrap_angle(got.yaw - true.yaw)) < math.radians(0.2)
     assert math.hypot(got.x - true.x, got.y - true.y) < 0.3 * g.resolution_m
 
