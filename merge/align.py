@@ -15,14 +15,17 @@ of the YAML origins). The estimators:
   occupied cells. Unlike features, walls drawn at slightly different
   thickness or with different noise by different SLAM systems still
   correlate, which is where feature matching fails.
-* ``sweep-v1`` (the default): the same search made several times faster
+* ``sweep-v1``: the same search made several times faster
   (:data:`SWEEPS` says how), chiefly by sweeping only the rotations that the
   walls' orientations allow.
 * ``sweep-v2``: ``sweep-v1`` that keeps several translations per rotation, so
   that the true shift survives among repeated structure, ranks its candidates
   with conflicting walls weighing more than agreeing ones, and counts its
-  answer slid along the walls as a rival. Not the default: on the quick
-  benchmark it placed fewer maps right, and it is slower (docs/merge.md).
+  answer slid along the walls as a rival.
+* ``sweep-v3`` (the default): ``sweep-v2`` with a faster refinement, and a
+  confidence (``confidence-v2``) in which a rival that explains the maps nearly
+  as well as the answer vetoes it however long the overlap: on the labelled
+  set it accepts no wrong alignment (docs/merge.md).
 
 Whatever found the pose, :func:`verify` judges it the same way: how many of
 the walls in the overlap agree, how much of the maps the overlap holds, how
@@ -61,7 +64,7 @@ from mapping import (
 from merge.plugins import ESTIMATOR_GROUP, load_plugin
 
 #: The estimator ``gridmerge align`` and ``merge --estimate`` use unless told otherwise.
-DEFAULT_ESTIMATOR = "sweep-v1"
+DEFAULT_ESTIMATOR = "sweep-v3"
 #: Maps with fewer occupied cells than this are refused: too little wall to align on.
 MIN_WALL_CELLS = 20
 #: Occupied cells within this distance (cells) of the other map's walls are inliers.
@@ -89,13 +92,15 @@ class ConfidenceModel:
     the smallest confidence that accepts no wrong alignment of the calibration
     part, below which alignments are refused by default. ``inlier_prior``: the
     pseudo-count of agreeing and of disagreeing walls the inlier ratio starts
-    from (:func:`confidence_features`).
+    from; ``log_ambiguity``: the ambiguity enters as ``-log(1 - ambiguity)``,
+    not as itself (:func:`confidence_features`).
     """
 
     intercept: float
     weights: tuple[float, ...]
     threshold: float
     inlier_prior: float = 0.0
+    log_ambiguity: bool = False
 
     def __post_init__(self) -> None:
         if len(self.weights) != len(CONFIDENCE_FEATURES):
@@ -107,7 +112,7 @@ class ConfidenceModel:
 
     def features(self, figures: dict) -> np.ndarray:
         """The features of one verification's figures, as this model reads them."""
-        return confidence_features(figures, self.inlier_prior)
+        return confidence_features(figures, self.inlier_prior, self.log_ambiguity)
 
 
 #: The shipped confidence models by version (see :class:`ConfidenceModel`). Each estimator pins one
@@ -119,12 +124,16 @@ CONFIDENCE_MODELS = {
     "confidence-v1": ConfidenceModel(
         -9.946, (1.738, 0.0, -2.857, 0.858, 0.087), threshold=0.8, inlier_prior=5.0
     ),
+    "confidence-v2": ConfidenceModel(
+        -9.913, (1.826, 0.0, -2.704, 0.910, 0.0), threshold=0.81, inlier_prior=5.0, log_ambiguity=True
+    ),
 }
 #: The confidence model each built-in estimator pins.
 ESTIMATOR_CONFIDENCE = {
     "sweep-v0": "confidence-v0",
     "sweep-v1": "confidence-v0",
     "sweep-v2": "confidence-v1",
+    "sweep-v3": "confidence-v2",
     "orb-v0": "confidence-v0",
     "sift-v0": "confidence-v0",
 }
@@ -177,7 +186,9 @@ class SweepConfig:
     pin least (:func:`_weakest_direction`), by twice the distance that makes
     poses clearly different, counts as a clearly different pose: two maps that
     only touch along a wall, or share one long aisle, explain each other as
-    well slid along it, which the ambiguity then says.
+    well slid along it, which the ambiguity then says; ``fused_refine``: the
+    refinement's points reach the distance fields through one float32 affine
+    (:func:`_refiner`).
     The confidence model a version pins is in :data:`ESTIMATOR_CONFIDENCE`.
     """
 
@@ -194,6 +205,7 @@ class SweepConfig:
     translations: int = 1
     conflict_weight: float = 1.0
     slide: bool = False
+    fused_refine: bool = False
 
 
 _SWEEP_V0 = SweepConfig(
@@ -222,16 +234,19 @@ _SWEEP_V1 = SweepConfig(
     ftol=1e-5,
     kept=3,
 )
+# Finds the true shift among repeated structure, and the truth among a point-symmetric world's
+# twins; how its settings were chosen is in docs/merge.md.
+_SWEEP_V2 = dataclasses.replace(
+    _SWEEP_V1, id="sweep-v2", kept=5, translations=3, conflict_weight=5.0, slide=True
+)
 SWEEPS = {
     cfg.id: cfg
     for cfg in (
         _SWEEP_V0,
         _SWEEP_V1,
-        # Finds the true shift among repeated structure, and the truth among a point-symmetric
-        # world's twins; how its settings were chosen is in docs/merge.md.
-        dataclasses.replace(
-            _SWEEP_V1, id="sweep-v2", kept=5, translations=3, conflict_weight=5.0, slide=True
-        ),
+        _SWEEP_V2,
+        # sweep-v2 with a faster refinement and a confidence whose ambiguity can veto (confidence-v2).
+        dataclasses.replace(_SWEEP_V2, id="sweep-v3", fused_refine=True),
     )
 }
 
@@ -399,7 +414,7 @@ def _score(a: _Walls, b: OccupancyGrid, pose: Pose2, conflict_weight: float = 1.
     return float(w.inliers - conflict_weight * w.conflicts())
 
 
-def confidence_features(figures: dict, inlier_prior: float = 0.0) -> np.ndarray:
+def confidence_features(figures: dict, inlier_prior: float = 0.0, log_ambiguity: bool = False) -> np.ndarray:
     """The :data:`CONFIDENCE_FEATURES` of one verification's figures (see :func:`verify`).
 
     The inlier ratio enters as a logit and the overlap as logarithms, so that
@@ -407,17 +422,21 @@ def confidence_features(figures: dict, inlier_prior: float = 0.0) -> np.ndarray:
     ``inlier_prior`` of k the ratio is (inliers + k) / (overlap + 2k), and 0
     without any overlap: every wall agreeing over a short overlap (two maps
     that only touch along a wall) is weaker evidence than nearly every wall
-    over a long one.
+    over a long one. With ``log_ambiguity`` the ambiguity a enters as
+    ``-log(1 - a)``: a rival explaining the maps nearly as well as the answer
+    (a near 1) then outweighs any amount of agreement, as it should, which a
+    linear term cannot do against a long overlap's large logarithm.
     """
     n = figures["overlap_occupied"]
     k = inlier_prior
     ratio = min(max((figures["inliers"] + k) / (n + 2 * k) if n else 0.0, 1e-3), 1 - 1e-3)
     share = max(n / figures["occupied_total"] if figures["occupied_total"] else 0.0, 1e-3)
+    ambiguity = figures.get("ambiguity", 0.0)
     return np.array(
         [
             math.log(ratio / (1 - ratio)),
             math.log(share),
-            figures.get("ambiguity", 0.0),
+            -math.log1p(-min(ambiguity, 1 - 1e-3)) if log_ambiguity else ambiguity,
             math.log1p(n),
             math.log1p(figures.get("constraint", 0.0)),
         ]
@@ -723,7 +742,9 @@ def _translation_peaks(corr: np.ndarray, count: int) -> list[tuple[float, tuple[
     return out
 
 
-def _refiner(a: OccupancyGrid, b: OccupancyGrid, max_points: int = MAX_POINTS) -> Callable[..., Pose2]:
+def _refiner(
+    a: OccupancyGrid, b: OccupancyGrid, max_points: int = MAX_POINTS, fused: bool = False
+) -> Callable[..., Pose2]:
     """``refine(pose, xtol=1e-3, ftol=1e-7)``: the pose minimising a symmetric robust chamfer cost
     over (x, y, yaw), at ``a``'s resolution; the maps' distance fields and points are computed
     once, for every pose refined at this level.
@@ -731,29 +752,45 @@ def _refiner(a: OccupancyGrid, b: OccupancyGrid, max_points: int = MAX_POINTS) -
     The cost is the mean over both maps' occupied cells of
     ``d^2 / (d^2 + sigma^2)``, ``d`` the distance (cells) to the other map's
     nearest wall and ``sigma`` 1.5 cells: it pulls walls together yet ignores
-    walls that only one map has.
+    walls that only one map has. ``fused``: each map's points reach the other's
+    field through one float32 affine per evaluation (the same cost, rounded
+    differently, in fewer array passes).
     """
     import scipy.optimize  # 0.5-0.9 s to import: only when an estimate is refined
 
     res = a.resolution_m
-    spec_a, spec_b = a.spec, b.spec
-    dist_a = _distance_to(a.occupied).astype(np.float32)
-    dist_b = _distance_to(b.occupied).astype(np.float32)
     pts_a, pts_b = _occupied_points(a, max_points), _occupied_points(b, max_points)
     sigma2 = 1.5**2
     radius = max(float(np.sqrt(((pts_b - pts_b.mean(axis=0)) ** 2).sum(axis=1).mean())) / res, 1.0)
 
-    def sample(spec: GridSpec, dist: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        rows, cols = spec.world_to_rows_cols(xy)
-        d = cv2.remap(  # the distance field's values sit at cell centres
-            dist,
-            (cols - 0.5).astype(np.float32)[None],
-            (rows - 0.5).astype(np.float32)[None],
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=1e3,
+    def robust(dist: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        d = cv2.remap(
+            dist, cols[None], rows[None], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1e3
         )[0]
         return d * d / (d * d + sigma2)
+
+    def sampler(g: OccupancyGrid, pts: np.ndarray) -> Callable[[Pose2], np.ndarray]:
+        """The cost's terms of ``pts`` (the other map's frame) placed on ``g``'s walls by a pose."""
+        dist = _distance_to(g.occupied).astype(np.float32)
+        spec = g.spec
+        if fused:  # world -> (col, row) of the field's samples, which sit at cell centres
+            to_cells = np.linalg.inv(np.vstack([spec.cell_affine(), [0.0, 0.0, 1.0]]))
+            to_cells[:2, 2] -= 0.5
+            homogeneous = np.column_stack([pts, np.ones(len(pts))]).astype(np.float32)
+
+            def at(pose: Pose2) -> np.ndarray:
+                m = (to_cells @ pose.matrix()).astype(np.float32)
+                return robust(dist, homogeneous @ m[0], homogeneous @ m[1])
+
+            return at
+
+        def at_exact(pose: Pose2) -> np.ndarray:
+            rows, cols = spec.world_to_rows_cols(_apply(pose, pts))
+            return robust(dist, (cols - 0.5).astype(np.float32), (rows - 0.5).astype(np.float32))
+
+        return at_exact
+
+    on_a, on_b = sampler(a, pts_b), sampler(b, pts_a)
 
     def refine(pose: Pose2, xtol: float = 1e-3, ftol: float = 1e-7) -> Pose2:
         centre = _apply(pose, pts_b).mean(axis=0)
@@ -765,10 +802,7 @@ def _refiner(a: OccupancyGrid, b: OccupancyGrid, max_points: int = MAX_POINTS) -
 
         def cost(x: np.ndarray) -> float:
             p = pose_of(x)
-            return float(
-                sample(spec_a, dist_a, _apply(p, pts_b)).mean()
-                + sample(spec_b, dist_b, _apply(p.inverse(), pts_a)).mean()
-            )
+            return float(on_a(p).mean() + on_b(p.inverse()).mean())
 
         res_opt = scipy.optimize.minimize(
             cost, np.zeros(3), method="Powell", options={"xtol": xtol, "ftol": ftol}
@@ -801,14 +835,14 @@ def estimate_sweep(a: OccupancyGrid, b: OccupancyGrid, cfg: SweepConfig = SWEEPS
     swept = len(candidates)
     pyramid = [(resample(a, r), resample(b, r)) for r in levels[:-1]]
     for level, (ga, gb) in enumerate(pyramid):
-        refine = _refiner(ga, gb, cfg.max_points)
+        refine = _refiner(ga, gb, cfg.max_points, cfg.fused_refine)
         candidates = [refine(pose, cfg.xtol, cfg.ftol) for pose in candidates]
         if level == 0 and cfg.kept is not None:  # the best explained at the coarsest level go on
             walls = _Walls(ga)
             candidates = sorted(candidates, key=lambda p: -_score(walls, gb, p, cfg.conflict_weight))[
                 : cfg.kept
             ]
-    refine = _refiner(a, b, cfg.max_points)
+    refine = _refiner(a, b, cfg.max_points, cfg.fused_refine)
     walls = _Walls(a)
     refined = [
         (_score(walls, b, p, cfg.conflict_weight), p)

@@ -67,7 +67,7 @@ SCENARIOS: dict[str, Scenario] = {
     for team, (text, noise_sets) in _TEAMS.items()
 }
 #: Unknown poses: three robots of the lived-in worlds, mapping with graph-v1, whose maps are placed by
-#: each estimator in turn: sweep-v1 (the default), sweep-v0, and orb-v0 (multirobot_map_merge's).
+#: each estimator in turn: sweep-v1 (then the default), sweep-v0, and orb-v0 (multirobot_map_merge's).
 SCENARIOS["unknown-poses-v0"] = Scenario(
     "unknown-poses-v0",
     "three robots, poses unknown: placed from their maps (graph-v1, lived-in worlds)",
@@ -76,17 +76,23 @@ SCENARIOS["unknown-poses-v0"] = Scenario(
     "graph-v1",
     ("sweep-v1", "sweep-v0", "orb-v0"),
 )
-#: The same, with sweep-v2 beside sweep-v1 (the default) and orb-v0.
-SCENARIOS["unknown-poses-v1"] = dataclasses.replace(
-    SCENARIOS["unknown-poses-v0"],
-    id="unknown-poses-v1",
-    description="three robots, poses unknown: placed from their maps (graph-v1, lived-in worlds; "
-    "with sweep-v2)",
-    estimators=("sweep-v2", "sweep-v1", "orb-v0"),
+#: The same, with a newer sweep beside sweep-v1 and orb-v0: sweep-v2 in -v1, sweep-v3 (the default)
+#: in -v2.
+SCENARIOS.update(
+    {
+        f"unknown-poses-{version}": dataclasses.replace(
+            SCENARIOS["unknown-poses-v0"],
+            id=f"unknown-poses-{version}",
+            description="three robots, poses unknown: placed from their maps (graph-v1, lived-in "
+            f"worlds; with {sweep})",
+            estimators=(sweep, "sweep-v1", "orb-v0"),
+        )
+        for version, sweep in (("v1", "sweep-v2"), ("v2", "sweep-v3"))
+    }
 )
 #: Scenarios are appended to a preset, never inserted: a trial's seeds depend on its place in it.
-#: unknown-poses-v1 took unknown-poses-v0's place, so it has its seeds and maps.
-_QUICK = (*(s for s in SCENARIOS if s.endswith("-v2")), "unknown-poses-v1")
+#: Each unknown-poses version took the one before's place, so it has its seeds and maps.
+_QUICK = ("hetero-pair-v2", "homo-pair-v2", "team4-v2", "unknown-poses-v2")
 
 
 @dataclass(frozen=True)

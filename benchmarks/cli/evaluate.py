@@ -268,7 +268,7 @@ def align_report(
         typer.Option(
             "--estimator",
             help="An estimator id or plug-in (module:callable, file.py:callable); repeat for "
-            "several. Default: sweep-v2, sweep-v1, sweep-v0 and orb-v0.",
+            "several. Default: sweep-v3, sweep-v2, sweep-v1, sweep-v0 and orb-v0.",
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the copies' turns and shifts.")] = 0,

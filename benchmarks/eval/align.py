@@ -278,14 +278,17 @@ def labelled(rows: list[dict]) -> list[dict]:
     return [r for r in rows if r["correct"] is not None]
 
 
-def fit_confidence(rows: list[dict], *, l2: float = 1.0, inlier_prior: float = 0.0) -> ConfidenceModel:
+def fit_confidence(
+    rows: list[dict], *, l2: float = 1.0, form: ConfidenceModel | None = None
+) -> ConfidenceModel:
     """The logistic regression of correctness on the features, over ``rows``.
 
     Ridge ``l2`` on the weights, each held to its sign
     (:data:`merge.align.CONFIDENCE_SIGNS`), so that a few calibration cases
     cannot teach it that less overlap means more confidence. Its threshold is
-    the smallest that accepts no wrong row under it (:func:`choose_threshold`);
-    ``inlier_prior`` is the one the rows' features were computed with.
+    the smallest that accepts no wrong row under it (:func:`choose_threshold`).
+    ``form``: the model whose features the rows hold (its inlier prior and
+    ambiguity form, which the fitted model keeps); None: the plain form.
     """
     import scipy.optimize
 
@@ -303,7 +306,10 @@ def fit_confidence(rows: list[dict], *, l2: float = 1.0, inlier_prior: float = 0
     bounds = [(None, None)] + [(0, None) if sign > 0 else (None, 0) for sign in CONFIDENCE_SIGNS]
     res = scipy.optimize.minimize(loss, np.zeros(1 + x.shape[1]), jac=True, method="L-BFGS-B", bounds=bounds)
     theta = np.round(res.x, 3)
-    model = ConfidenceModel(float(theta[0]), tuple(float(v) for v in theta[1:]), 1.0, inlier_prior)
+    plain = ConfidenceModel(0.0, (0.0,) * len(CONFIDENCE_SIGNS), 1.0)
+    model = dataclasses.replace(
+        form or plain, intercept=float(theta[0]), weights=tuple(float(v) for v in theta[1:])
+    )
     return dataclasses.replace(model, threshold=choose_threshold(with_confidence(rows, model)))
 
 
@@ -352,12 +358,12 @@ def refit(rows: list[dict], estimators) -> dict[str, dict]:
         users = [e for e in estimators if ESTIMATOR_CONFIDENCE.get(e) == version]
         calibration = [r for r in rows if r["part"] == "calibration" and r["estimator"] in users]
         l2 = choose_l2(calibration)
-        prior = CONFIDENCE_MODELS[version].inlier_prior
+        shipped = CONFIDENCE_MODELS[version]
         out[version] = {
             "estimators": users,
-            "fitted": dataclasses.asdict(fit_confidence(calibration, l2=l2, inlier_prior=prior)),
+            "fitted": dataclasses.asdict(fit_confidence(calibration, l2=l2, form=shipped)),
             "l2": l2,
-            "shipped": dataclasses.asdict(CONFIDENCE_MODELS[version]),
+            "shipped": dataclasses.asdict(shipped),
         }
     return out
 

@@ -141,7 +141,7 @@ class AlignEvalConfig:
     seeds_per_world: int = 5
     duration_s: float = 60.0
     mapper: str = "graph-v1"
-    estimators: tuple[str, ...] = ("sweep-v2", "sweep-v1", "sweep-v0", "orb-v0")
+    estimators: tuple[str, ...] = ("sweep-v3", "sweep-v2", "sweep-v1", "sweep-v0", "orb-v0")
     seed: int = 0
     workers: int = 2
 

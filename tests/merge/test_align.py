@@ -48,7 +48,7 @@ def centre_error_cells(g: OccupancyGrid, est: Pose2, true: Pose2) -> float:
 
 
 @pytest.mark.parametrize("name", RIGID)
-@pytest.mark.parametrize("estimator", ["sweep-v2", "sweep-v1", "sweep-v0", "orb-v0"])
+@pytest.mark.parametrize("estimator", ["sweep-v3", "sweep-v2", "sweep-v1", "sweep-v0", "orb-v0"])
 def test_rigid_copy_of_a_real_map(name, estimator):
     a = crop_unknown(real(name))
     rng = np.random.default_rng(sum(map(ord, name)))
@@ -63,7 +63,7 @@ def test_rigid_copy_of_a_real_map(name, estimator):
         assert accurate or al.confidence < min_confidence_for(estimator)
 
 
-@pytest.mark.parametrize("estimator", ["sweep-v2", "sweep-v1", "sweep-v0", "orb-v0"])
+@pytest.mark.parametrize("estimator", ["sweep-v3", "sweep-v2", "sweep-v1", "sweep-v0", "orb-v0"])
 def test_a_point_symmetric_world_is_found_but_flagged(estimator):
     """turtlebot3_world looks the same turned by 180 degrees: the pose is right or untrusted."""
     a = crop_unknown(real("turtlebot3_world/turtlebot3_world"))

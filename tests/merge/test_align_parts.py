@@ -52,7 +52,7 @@ def test_documented_constants():
     assert len(CONFIDENCE_MODEL.weights) == len(CONFIDENCE_FEATURES) == len(CONFIDENCE_SIGNS)
     for w, sign in zip(CONFIDENCE_MODEL.weights, CONFIDENCE_SIGNS, strict=True):
         assert w * sign >= 0
-    assert set(align.ESTIMATORS) == {"sweep-v0", "sweep-v1", "sweep-v2", "orb-v0", "sift-v0"}
+    assert set(align.ESTIMATORS) == {"sweep-v0", "sweep-v1", "sweep-v2", "sweep-v3", "orb-v0", "sift-v0"}
 
 
 def test_verify_of_the_right_pose_is_confident_and_of_a_wrong_one_not():
@@ -94,6 +94,25 @@ def test_confidence_features_are_the_documented_transforms():
     )
     with pytest.raises(ValueError, match="5 weights"):
         ConfidenceModel(0.0, (1.0,), threshold=0.5)
+    # The log form: -log(1 - a), finite at a = 1.
+    assert confidence_features(figures | {"ambiguity": 0.75}, log_ambiguity=True)[2] == pytest.approx(
+        math.log(4.0)
+    )
+    assert np.isfinite(confidence_features(figures | {"ambiguity": 1.0}, log_ambiguity=True)).all()
+
+
+def test_in_the_log_form_a_rival_as_good_as_the_answer_vetoes_a_long_overlap():
+    """Two maps matched along one long aisle: 98 % of 3000 walls agree, but the answer slid
+    along the aisle explains them as well (ambiguity 0.97). confidence-v1's linear ambiguity cannot
+    outweigh so long an overlap; confidence-v2's log form refuses it, and still accepts the answer
+    without a rival."""
+    aisle = {"inliers": 2950, "overlap_occupied": 3000, "occupied_total": 4000, "constraint": 1500.0}
+    linear, log = CONFIDENCE_MODELS["confidence-v1"], CONFIDENCE_MODELS["confidence-v2"]
+    assert log.log_ambiguity and not linear.log_ambiguity
+    rival = aisle | {"ambiguity": 0.97}
+    assert float(linear(linear.features(rival))) >= linear.threshold
+    assert float(log(log.features(rival))) < log.threshold
+    assert float(log(log.features(aisle | {"ambiguity": 0.0}))) >= log.threshold
 
 
 def test_the_confidence_falls_with_ambiguity_and_rises_with_agreement():
@@ -159,13 +178,14 @@ def test_distance_to_nothing_is_infinite():
 
 def test_check_confidence_refuses_below_the_threshold_only():
     details = {"inlier_ratio": 0.9, "overlap_share": 0.5, "ambiguity": 0.1}
-    check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, "sweep-v1", details))
+    default = align.DEFAULT_ESTIMATOR
+    check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), DEFAULT_MIN_CONFIDENCE, default, details))
     below = DEFAULT_MIN_CONFIDENCE - 0.01
     with pytest.raises(
         AlignmentRefused,
         match=rf"alignment of A and B refused: confidence {below:.3f} < {DEFAULT_MIN_CONFIDENCE:g}",
     ) as exc:
-        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, "sweep-v1", details), what="A and B")
+        check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), below, default, details), what="A and B")
     assert exc.value.exit_code == 3 and "inlier ratio 0.90" in str(exc.value)
     with pytest.raises(AlignmentRefused) as exc:
         check_confidence(Alignment(Pose2(0.0, 0.0, 0.0), 0.95, "orb-v0"), 0.96)
@@ -194,7 +214,8 @@ def test_maps_with_too_little_wall_are_refused():
 def test_unknown_estimator_and_detector_are_errors():
     g = room()
     with pytest.raises(
-        ConfigError, match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, sweep-v2, orb-v0, sift-v0"
+        ConfigError,
+        match="unknown estimator 'fft'.* valid: sweep-v0, sweep-v1, sweep-v2, sweep-v3, orb-v0, sift-v0",
     ):
         estimate(g, g, "fft")
     with pytest.raises(MapValueError, match="detector must be 'orb' or 'sift'"):
@@ -350,7 +371,7 @@ def test_rotation_preselection_keeps_the_true_turn_and_its_right_angles():
     assert align._rotation_candidates(disc, disc, step) is None  # no clear orientation: sweep all
 
 
-@pytest.mark.parametrize("version", ["sweep-v0", "sweep-v1", "sweep-v2"])
+@pytest.mark.parametrize("version", ["sweep-v0", "sweep-v1", "sweep-v2", "sweep-v3"])
 def test_every_sweep_finds_a_turned_copy(version):
     g = crop_unknown(room((70, 90)))
     p = Pose2(0.4, -0.3, 0.5)
@@ -367,7 +388,7 @@ def test_each_estimator_pins_its_confidence_model():
     assert set(ESTIMATOR_CONFIDENCE.values()) <= set(CONFIDENCE_MODELS)
     g = crop_unknown(room((70, 90)))
     b = moved(g, Pose2(0.4, -0.3, 0.5))
-    for name in ("sweep-v1", "sweep-v2"):
+    for name in ("sweep-v1", "sweep-v2", "sweep-v3"):
         al = estimate(g, b, name)
         model = CONFIDENCE_MODELS[ESTIMATOR_CONFIDENCE[name]]
         assert al.confidence == pytest.approx(float(model(model.features(al.details))), abs=1e-6)
@@ -459,9 +480,24 @@ def test_refine_converges_from_a_nearby_pose(offset):
     p = Pose2(0.4, -0.3, 0.5)
     b = moved(g, p)
     true = p.inverse()
-    got = align._refiner(g, b)(true.compose(offset))
-    assert abs(wrap_angle(got.yaw - true.yaw)) < math.radians(0.2)
-    assert math.hypot(got.x - true.x, got.y - true.y) < 0.3 * g.resolution_m
+    exact = align._refiner(g, b)(true.compose(offset))
+    fused = align._refiner(g, b, fused=True)(true.compose(offset))
+    for got in (exact, fused):
+        assert abs(wrap_angle(got.yaw - true.yaw)) < math.radians(0.2)
+        assert math.hypot(got.x - true.x, got.y - true.y) < 0.3 * g.resolution_m
+    # The fused cost is the same function in float32: the same minimum, to far below a cell.
+    assert math.hypot(fused.x - exact.x, fused.y - exact.y) < 0.02 * g.resolution_m
+    assert abs(wrap_angle(fused.yaw - exact.yaw)) < math.radians(0.02)
+
+
+def test_the_fused_refinement_is_the_exact_cost_in_float32():
+    """sweep-v3's refinement minimises what sweep-v2's does: the same answer and figures on a copy."""
+    g = crop_unknown(room((70, 90)))
+    b = moved(g, Pose2(0.4, -0.3, 0.5))
+    v2, v3 = estimate(g, b, "sweep-v2"), estimate(g, b, "sweep-v3")
+    assert math.hypot(v3.pose.x - v2.pose.x, v3.pose.y - v2.pose.y) < 0.05 * g.resolution_m
+    assert abs(wrap_angle(v3.pose.yaw - v2.pose.yaw)) < math.radians(0.05)
+    assert v3.details["inliers"] == pytest.approx(v2.details["inliers"], rel=0.01)
 
 
 def test_sweep_estimate_runs_a_pyramid_on_a_large_pair():

@@ -8,7 +8,7 @@ import math
 import cv2
 
 from mapping import Pose2, wrap_angle, write_map
-from merge.align import ALTERNATIVES, min_confidence_for
+from merge.align import ALTERNATIVES, DEFAULT_ESTIMATOR, min_confidence_for
 from tests.conftest import moved, room, run_cli
 
 
@@ -27,8 +27,8 @@ def test_align_prints_the_transform_its_confidence_and_alternatives(tmp_path, ca
     code, out, err = run_cli(["align", str(a), str(b), "--json", "--overlay", str(overlay)], capsys)
     assert code == 0, err
     doc = json.loads(out)
-    assert doc["reference"] == str(a) and doc["estimator"] == "sweep-v1"
-    assert doc["min_confidence"] == min_confidence_for("sweep-v1")  # the default: the estimator's own
+    assert doc["reference"] == str(a) and doc["estimator"] == DEFAULT_ESTIMATOR
+    assert doc["min_confidence"] == min_confidence_for(DEFAULT_ESTIMATOR)  # the estimator's own
     [row] = doc["maps"]
     true = p.inverse()
     t = row["transform"]
@@ -84,7 +84,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
         (["align", str(a)], "at least two maps"),
         (["align", str(a), str(b), "--overlay", str(blocker / "o.png")], str(blocker)),
         (["align", str(a), str(bad)], "nope.pgm: image file not found"),
-        (["align", str(a), str(b), "--estimator", "sweep-v9"], "did you mean 'sweep-v2'"),
+        (["align", str(a), str(b), "--estimator", "sweep-v9"], "did you mean 'sweep-v3'"),
     ]:
         code, out, err = run_cli(args, capsys)
         assert code == 2 and out == "" and err.count("\n") == 1 and message in err, (args, code, err)

@@ -73,7 +73,7 @@ def test_a_pair_that_breaks_a_cycle_is_dropped(team, monkeypatch):
         """The true relative pose, except between the two copies: 0.5 m off, and less sure of it."""
         pose = where[id(a)].inverse().compose(where[id(b)])
         if {id(a), id(b)} == {id(g1), id(g2)}:
-            return Alignment(pose.compose(Pose2(0.5, 0.0, 0.0)), 0.8, "lying-v0")
+            return Alignment(pose.compose(Pose2(0.5, 0.0, 0.0)), 0.9, "lying-v0")
         return Alignment(pose, 0.95, "lying-v0")
 
     monkeypatch.setitem(ESTIMATORS, "lying-v0", lying)

@@ -33,13 +33,13 @@ def test_expansion_is_deterministic_and_uses_evaluation_seeds():
     assert all(s.world_seed >= EVAL_SEED_MIN and s.seed >= EVAL_SEED_MIN for s in a)
     assert {s.world for s in a} == {"office-v1", "warehouse-v1", "cave-v1"}
     # quick runs the SLAM scenarios in the lived-in worlds; the -v0 ones keep dead reckoning.
-    assert {s.scenario for s in a} == {"hetero-pair-v2", "homo-pair-v2", "team4-v2", "unknown-poses-v1"}
+    assert {s.scenario for s in a} == {"hetero-pair-v2", "homo-pair-v2", "team4-v2", "unknown-poses-v2"}
     assert {s.world for s in expand(get_preset("quick"), scenarios=("team4-v1",))} == {
         "office-v0",
         "warehouse-v0",
         "cave-v0",
     }
-    assert {s.mapper for s in a if s.scenario != "unknown-poses-v1"} == {"graph-v0"}
+    assert {s.mapper for s in a if s.scenario != "unknown-poses-v2"} == {"graph-v0"}
     assert {s.mapper for s in expand(get_preset("smoke"), master_seed=3)} == {"odometry-v0"}
 
 

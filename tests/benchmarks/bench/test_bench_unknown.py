@@ -11,7 +11,7 @@ from benchmarks.cli import main
 from merge import METHODS
 from tests.benchmarks.bench.test_bench import bench, table
 
-ARGS = ("--scenario", "unknown-poses-v1", "--no-rrd")  # the one in quick
+ARGS = ("--scenario", "unknown-poses-v2", "--no-rrd")  # the one in quick
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def two_workers(tmp_path_factory) -> Path:
 def test_both_estimators_side_by_side_with_rates_and_true_poses(two_workers):
     rows = table(two_workers)
     assert len(rows) == 3 * 3 * len(METHODS)  # three simulations, three estimators, every rule
-    names = {"sweep-v2", "sweep-v1", "orb-v0"}
+    names = {"sweep-v3", "sweep-v1", "orb-v0"}
     assert {r["estimator"] for r in rows} == names and {r["trial"].rsplit("/", 1)[1] for r in rows} == names
     for r in rows:
         placed = r["placed"].split(";")
@@ -35,8 +35,8 @@ def test_both_estimators_side_by_side_with_rates_and_true_poses(two_workers):
         assert r["merged"] == str(int(placed.count("1") >= 2))
     summary = (two_workers / "summary.md").read_text()
     for name in names:
-        assert f"### unknown-poses-v1 / {name} (3 trials)" in summary
-    assert "### Alignment, per estimator" in summary and "| unknown-poses-v1 / orb-v0 | 3 | 6 |" in summary
+        assert f"### unknown-poses-v2 / {name} (3 trials)" in summary
+    assert "### Alignment, per estimator" in summary and "| unknown-poses-v2 / orb-v0 | 3 | 6 |" in summary
     assert "ψ, true poses |" in summary
 
 

@@ -49,13 +49,14 @@ def test_unknown_poses_give_one_trial_per_estimator_on_the_same_seeds():
     sc = get_scenario("unknown-poses-v0")
     assert sc.estimators == ("sweep-v1", "sweep-v0", "orb-v0") and sc.mapper == "graph-v1" and sc.robots == 3
     assert get_scenario("unknown-poses-v1").estimators == ("sweep-v2", "sweep-v1", "orb-v0")
-    assert "unknown-poses-v1" in get_preset("quick").scenarios
-    specs = expand(get_preset("quick"), scenarios=("unknown-poses-v1",), estimators=("orb-v0", "x.py:f"))
+    assert get_scenario("unknown-poses-v2").estimators == ("sweep-v3", "sweep-v1", "orb-v0")
+    assert "unknown-poses-v2" in get_preset("quick").scenarios
+    specs = expand(get_preset("quick"), scenarios=("unknown-poses-v2",), estimators=("orb-v0", "x.py:f"))
     by_index: dict[int, list] = {}
     for s in specs:
         by_index.setdefault(s.index, []).append(s)
     for twins in by_index.values():
-        assert [s.estimator for s in twins] == ["sweep-v2", "sweep-v1", "orb-v0", "x.py:f"]
+        assert [s.estimator for s in twins] == ["sweep-v3", "sweep-v1", "orb-v0", "x.py:f"]
         assert len({(s.world_seed, s.seed, s.noise_levels) for s in twins}) == 1
     assert len({s.key for s in specs}) == len(specs)
     # Known poses stay known unless every scenario is estimated.
@@ -70,14 +71,15 @@ def test_adding_unknown_poses_to_quick_kept_the_other_scenarios_seeds():
     """The quick preset's earlier scenarios keep their seeds: the new scenario was appended."""
     quick = get_preset("quick")
     old = expand(dataclasses.replace(quick, scenarios=quick.scenarios[:-1]))
-    new = [s for s in expand(quick) if s.scenario != "unknown-poses-v1"]
+    new = [s for s in expand(quick) if s.scenario != "unknown-poses-v2"]
     assert [(s.key, s.seed, s.world_seed) for s in old] == [(s.key, s.seed, s.world_seed) for s in new]
 
 
-def test_unknown_poses_v1_took_v0s_place_in_quick_and_so_its_maps():
-    """sweep-v1 and orb-v0 place the very maps in quick that they placed before v1 came."""
+@pytest.mark.parametrize("earlier", ["unknown-poses-v0", "unknown-poses-v1"])
+def test_each_unknown_poses_version_took_the_earlier_ones_place_in_quick_and_so_its_maps(earlier):
+    """sweep-v1 and orb-v0 place the very maps in quick that they placed before each new version."""
     quick = get_preset("quick")
-    before = dataclasses.replace(quick, scenarios=(*quick.scenarios[:-1], "unknown-poses-v0"))
+    before = dataclasses.replace(quick, scenarios=(*quick.scenarios[:-1], earlier))
 
     def sims(preset, estimators):
         return [

@@ -103,17 +103,29 @@ def test_the_fit_recovers_a_logistic_law_and_keeps_the_signs():
 
 def test_each_confidence_version_is_refitted_on_its_own_estimators_only():
     """confidence-v1 learns sweep-v2's law, confidence-v0 its estimators' opposite one; a plug-in's
-    rows are fitted on by neither; each fit carries its threshold and its version's inlier prior."""
+    rows are fitted on by none; each fit carries its threshold, its version's inlier prior and its
+    ambiguity's form."""
     rng = np.random.default_rng(1)
     rows = []
-    for est, sign in (("sweep-v2", 1.0), ("sweep-v1", -1.0), ("orb-v0", -1.0), ("mine.py:f", 1.0)):
+    for est, sign in (
+        ("sweep-v3", 1.0),
+        ("sweep-v2", 1.0),
+        ("sweep-v1", -1.0),
+        ("orb-v0", -1.0),
+        ("mine.py:f", 1.0),
+    ):
         for _ in range(300):
             x = rng.normal(0, 1, len(CONFIDENCE_FEATURES))
             row = _row(x, bool(rng.random() < 1 / (1 + math.exp(-sign * 3.0 * x[0]))), est=est)
             rows.append(row | {"group": f"world-{len(rows) % 3}"})  # the ridge is chosen by group
-    models = ev.refit(rows, ("sweep-v2", "sweep-v1", "orb-v0", "mine.py:f"))
-    assert set(models) == {"confidence-v0", "confidence-v1"}
+    models = ev.refit(rows, ("sweep-v3", "sweep-v2", "sweep-v1", "orb-v0", "mine.py:f"))
+    assert set(models) == {"confidence-v0", "confidence-v1", "confidence-v2"}
     assert models["confidence-v1"]["estimators"] == ["sweep-v2"]
+    assert models["confidence-v2"]["estimators"] == ["sweep-v3"]
+    assert (
+        models["confidence-v2"]["fitted"]["log_ambiguity"]
+        and not models["confidence-v1"]["fitted"]["log_ambiguity"]
+    )
     assert models["confidence-v0"]["estimators"] == ["sweep-v1", "orb-v0"]
     assert models["confidence-v1"]["fitted"]["weights"][0] > 1.0  # sweep-v2's law
     assert models["confidence-v0"]["fitted"]["weights"][0] == 0.0  # against the sign: held at zero
