@@ -24,8 +24,9 @@ of the YAML origins). The estimators:
   answer slid along the walls as a rival.
 * ``sweep-v3`` (the default): ``sweep-v2`` with a faster refinement, and a
   confidence (``confidence-v2``) in which a rival that explains the maps nearly
-  as well as the answer vetoes it however long the overlap: on the labelled
-  set it accepts no wrong alignment (docs/merge.md).
+  as well as the answer vetoes it however long the overlap, and walls agree
+  within 3 cells, as a slightly bent SLAM map's do: on the labelled set it
+  accepts no wrong alignment (docs/merge.md).
 
 Whatever found the pose, :func:`verify` judges it the same way: how many of
 the walls in the overlap agree, how much of the maps the overlap holds, how
@@ -67,7 +68,8 @@ from merge.plugins import ESTIMATOR_GROUP, load_plugin
 DEFAULT_ESTIMATOR = "sweep-v3"
 #: Maps with fewer occupied cells than this are refused: too little wall to align on.
 MIN_WALL_CELLS = 20
-#: Occupied cells within this distance (cells) of the other map's walls are inliers.
+#: Occupied cells within this distance (cells) of the other map's walls are inliers: in the sweeps'
+#: ranking, and in a confidence model unless it says otherwise (:class:`ConfidenceModel`).
 INLIER_RADIUS_CELLS = 2.0
 #: What the confidence is a function of, in this order (see :func:`confidence_features`).
 CONFIDENCE_FEATURES = (
@@ -93,7 +95,8 @@ class ConfidenceModel:
     part, below which alignments are refused by default. ``inlier_prior``: the
     pseudo-count of agreeing and of disagreeing walls the inlier ratio starts
     from; ``log_ambiguity``: the ambiguity enters as ``-log(1 - ambiguity)``,
-    not as itself (:func:`confidence_features`).
+    not as itself (:func:`confidence_features`); ``inlier_radius_cells``: how
+    near the other map's walls a wall agrees (:func:`overlap_agreement`).
     """
 
     intercept: float
@@ -101,6 +104,7 @@ class ConfidenceModel:
     threshold: float
     inlier_prior: float = 0.0
     log_ambiguity: bool = False
+    inlier_radius_cells: float = INLIER_RADIUS_CELLS
 
     def __post_init__(self) -> None:
         if len(self.weights) != len(CONFIDENCE_FEATURES):
@@ -125,7 +129,12 @@ CONFIDENCE_MODELS = {
         -9.946, (1.738, 0.0, -2.857, 0.858, 0.087), threshold=0.8, inlier_prior=5.0
     ),
     "confidence-v2": ConfidenceModel(
-        -9.913, (1.826, 0.0, -2.704, 0.910, 0.0), threshold=0.81, inlier_prior=5.0, log_ambiguity=True
+        -11.229,
+        (1.844, 0.0, -2.982, 0.983, 0.026),
+        threshold=0.78,
+        inlier_prior=5.0,
+        log_ambiguity=True,
+        inlier_radius_cells=3.0,
     ),
 }
 #: The confidence model each built-in estimator pins.
@@ -245,7 +254,8 @@ SWEEPS = {
         _SWEEP_V0,
         _SWEEP_V1,
         _SWEEP_V2,
-        # sweep-v2 with a faster refinement and a confidence whose ambiguity can veto (confidence-v2).
+        # sweep-v2 with a faster refinement, and confidence-v2: an ambiguity that can veto, and a
+        # wider inlier radius.
         dataclasses.replace(_SWEEP_V2, id="sweep-v3", fused_refine=True),
     )
 }
@@ -281,22 +291,24 @@ def _distance_to(mask: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(np.where(mask, 0, 1).astype(np.uint8), cv2.DIST_L2, 5)
 
 
-def overlap_agreement(a: OccupancyGrid, b: OccupancyGrid, pose: Pose2) -> dict:
+def overlap_agreement(
+    a: OccupancyGrid, b: OccupancyGrid, pose: Pose2, inlier_radius_cells: float = INLIER_RADIUS_CELLS
+) -> dict:
     """Counts of agreeing and conflicting walls when B is placed on A's grid at ``pose``.
 
     Returns a dict with ``inliers`` (occupied cells of either map, inside the
-    other's known area, within :data:`INLIER_RADIUS_CELLS` of its walls),
+    other's known area, within ``inlier_radius_cells`` of its walls),
     ``overlap_occupied`` (occupied cells of either map inside the other's known
     area), ``conflicts`` (occupied cells lying on the other map's free space,
     away from its walls), and ``occupied_total`` (both maps' occupied cells).
     Isolated occupied cells (noise specks, not walls) are left out everywhere.
     Both grids must have the same resolution.
     """
-    return _agreement(_Walls(a), b, pose)
+    return _agreement(_Walls(a), b, pose, inlier_radius_cells)
 
 
-def _agreement(a: _Walls, b: OccupancyGrid, pose: Pose2) -> dict:
-    w = _placed_walls(a, b, pose)
+def _agreement(a: _Walls, b: OccupancyGrid, pose: Pose2, inlier_radius_cells: float) -> dict:
+    w = _placed_walls(a, b, pose, inlier_radius_cells)
     b_normals = _normal_directions(w.b_occ)
     return {
         "inliers": w.inliers,
@@ -330,7 +342,8 @@ class _Walls:
 @dataclass(frozen=True)
 class _PlacedWalls:
     """B placed on A's grid (``bw``), both maps' walls, their distance fields, and the walls of
-    each map that lie in the other's known area near its walls (``near_a``: B's, ``near_b``: A's)."""
+    each map that lie in the other's known area within ``radius`` cells of its walls (``near_a``:
+    B's, ``near_b``: A's)."""
 
     a: _Walls
     bw: OccupancyGrid
@@ -338,6 +351,7 @@ class _PlacedWalls:
     d_b: np.ndarray
     near_a: np.ndarray
     near_b: np.ndarray
+    radius: float
 
     @property
     def inliers(self) -> int:
@@ -346,18 +360,20 @@ class _PlacedWalls:
     def conflicts(self) -> int:
         """Walls of either map on the other's free space, away from its walls."""
         return int(
-            (self.b_occ & self.a.grid.free & (self.a.dist > INLIER_RADIUS_CELLS)).sum()
-            + (self.a.occ & self.bw.free & (self.d_b > INLIER_RADIUS_CELLS)).sum()
+            (self.b_occ & self.a.grid.free & (self.a.dist > self.radius)).sum()
+            + (self.a.occ & self.bw.free & (self.d_b > self.radius)).sum()
         )
 
 
-def _placed_walls(a: _Walls, b: OccupancyGrid, pose: Pose2) -> _PlacedWalls:
+def _placed_walls(
+    a: _Walls, b: OccupancyGrid, pose: Pose2, radius: float = INLIER_RADIUS_CELLS
+) -> _PlacedWalls:
     bw = resample_onto(b, a.grid.spec, pose)
     b_occ = _structure(bw.occupied)
     d_b = _distance_to(b_occ)
-    near_a = b_occ & a.grid.known & (a.dist <= INLIER_RADIUS_CELLS)
-    near_b = a.occ & bw.known & (d_b <= INLIER_RADIUS_CELLS)
-    return _PlacedWalls(a, bw, b_occ, d_b, near_a, near_b)
+    near_a = b_occ & a.grid.known & (a.dist <= radius)
+    near_b = a.occ & bw.known & (d_b <= radius)
+    return _PlacedWalls(a, bw, b_occ, d_b, near_a, near_b, radius)
 
 
 def _weakest_direction(a: _Walls, b: OccupancyGrid, pose: Pose2) -> np.ndarray:
@@ -471,7 +487,7 @@ def verify(
 
 def _verify(a: _Walls, b: OccupancyGrid, pose: Pose2, ambiguity: float, model: ConfidenceModel) -> dict:
     """:func:`verify` of grids of one resolution, A's walls computed once for many poses."""
-    agr = _agreement(a, b, pose) | {"ambiguity": float(ambiguity)}
+    agr = _agreement(a, b, pose, model.inlier_radius_cells) | {"ambiguity": float(ambiguity)}
     n = agr["overlap_occupied"]
     return {
         "confidence": round(float(model(model.features(agr))), 6),

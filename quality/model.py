@@ -146,13 +146,18 @@ def read_checkpoint(path: str | Path) -> dict:
         raise ModelError(f"not a readable model checkpoint ({first[:200]})", path=path) from None
 
 
+def checkpoint_path(model: str | Path | None) -> Path:
+    """The checkpoint file of a shipped id (:data:`SHIPPED_MODELS`) or a path; None: the default's."""
+    return DEFAULT_MODEL_PATH if model is None else SHIPPED_MODELS.get(str(model), Path(model))
+
+
 def load_model(path: str | Path | None = None) -> QualityModel:
     """Load a QualityNet checkpoint; ``None`` or a shipped id (:data:`SHIPPED_MODELS`) loads a shipped one.
 
     >>> load_model().net.training, load_model("seed-v0") is load_model()
     (False, True)
     """
-    path = DEFAULT_MODEL_PATH if path is None else SHIPPED_MODELS.get(str(path), Path(path))
+    path = checkpoint_path(path)
     if path == DEFAULT_MODEL_PATH:
         return _default_model()
     return model_from_checkpoint(read_checkpoint(path), path=path)

@@ -1,6 +1,6 @@
 """The merge benchmark: expand a preset into trials, run them anywhere, tabulate, plot, record.
 
-A trial is simulate -> score every robot map with the default model -> merge
+A trial is simulate -> score every robot map with the quality model -> merge
 with every rule -> judge each merge against the truth (:mod:`benchmarks.bench.trial`).
 This module is the orchestration around it: resumable results
 (:class:`benchmarks.bench.results.ResultStore`), the summary, the figures, and the
@@ -10,6 +10,7 @@ in ``DIR/record/`` so that a resumed run still records its first trials.
 
 from __future__ import annotations
 
+import hashlib
 import re
 import shutil
 from collections.abc import Callable
@@ -38,6 +39,8 @@ class BenchConfig:
     #: Merge-rule plug-ins run beside the built-in rules.
     methods: tuple[str, ...] = ()
     record_trials: int = 3
+    #: The quality model that scores every robot map: a shipped id or a checkpoint (None: the default).
+    model: str | None = None
 
     def __post_init__(self) -> None:
         get_preset(self.preset)
@@ -56,6 +59,10 @@ class BenchConfig:
             raise ConfigError(f"--seed must be >= 0, got {self.seed}")
         if self.record_trials < 0:
             raise ConfigError(f"--record-trials must be >= 0, got {self.record_trials}")
+        if self.model is not None:
+            from quality.model import load_model
+
+            load_model(self.model)  # a missing or bad checkpoint is refused before any work
 
     @property
     def placed_by(self) -> tuple[str, ...]:
@@ -76,6 +83,12 @@ class BenchConfig:
                 d[k] = list(d[k])
             else:
                 del d[k]
+        if self.model is None:
+            del d["model"]
+        else:  # the checkpoint's bytes, so that a resume with the file changed under it is refused
+            from quality.model import checkpoint_path
+
+            d["model_sha256"] = hashlib.sha256(checkpoint_path(self.model).read_bytes()).hexdigest()
         return d
 
 
@@ -125,7 +138,10 @@ def run_bench(
         scenarios=cfg.scenarios,
         estimators=cfg.placed_by,
         estimate=cfg.estimate,
-        options={"methods": cfg.methods} if cfg.methods else {},
+        options={
+            **({"methods": cfg.methods} if cfg.methods else {}),
+            **({"model": cfg.model} if cfg.model is not None else {}),
+        },
     )
     store = ResultStore(out_dir, cfg.as_dict(), methods=(*METHODS, *cfg.methods))
     record_dir = out_dir / "record"

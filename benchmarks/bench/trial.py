@@ -35,6 +35,7 @@ from benchmarks.bench.scenarios import TrialSpec
 from mapping import OccupancyGrid, Pose2, atomic_write_bytes, resample_onto
 from merge import METHODS, RegionQuality, get_rule, merge_maps, place_consistently, region_qualities
 from quality.metrics import acceptance_index, picture_distance
+from quality.model import load_model
 from quality.score import heatmap_rgb
 from sim import SimConfig, run_simulation
 
@@ -97,9 +98,12 @@ def _placed_inputs(sim, estimator: str) -> tuple[list[OccupancyGrid], dict]:
     return inputs, columns
 
 
-def _merge_all(inputs: list[OccupancyGrid], truth: OccupancyGrid, methods) -> tuple[dict, list]:
-    """Every rule's merge of ``inputs`` (each map judged once, by the CNN and by the truth)."""
-    reports = [quality.score(g) for g in inputs]
+def _merge_all(
+    inputs: list[OccupancyGrid], truth: OccupancyGrid, methods, model: str | None = None
+) -> tuple[dict, list]:
+    """Every rule's merge of ``inputs`` (each map judged once, by the CNN ``model`` and by the truth)."""
+    net = load_model(model)
+    reports = [quality.score(g, model=net) for g in inputs]
     judged = {
         "estimated": RegionQuality([r.region for r in reports], [r.score for r in reports]),
         "true": region_qualities(inputs, "true", truth=truth),
@@ -170,10 +174,11 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         inputs, alignment = true_inputs, TRUE_ALIGNMENT
     else:
         inputs, alignment = _placed_inputs(sim, spec.estimator)
-    merged, reports = _merge_all(inputs, truth, methods)
+    model = spec.options.get("model")
+    merged, reports = _merge_all(inputs, truth, methods, model)
     # The mask of every estimator alike: what the robots observed, each placed where it truly was.
     observed = np.logical_or.reduce([g.known for g in true_inputs])
-    with_true = merged if spec.estimator is None else _merge_all(true_inputs, truth, methods)[0]
+    with_true = merged if spec.estimator is None else _merge_all(true_inputs, truth, methods, model)[0]
     input_psi = [picture_distance(truth, g, mask=observed).psi_cells for g in inputs]
     t_common = time.perf_counter() - t0 - sum(t for _, t in merged.values())
 

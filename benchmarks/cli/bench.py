@@ -10,7 +10,7 @@ import typer
 from benchmarks.bench.executors import EXECUTORS
 from benchmarks.bench.runner import DEFAULT_OUT, BenchConfig
 from benchmarks.bench.scenarios import PRESETS
-from benchmarks.cli.app import JsonOpt, app, emit_json, err_console, progress_bar
+from benchmarks.cli.app import JsonOpt, ModelOpt, app, emit_json, err_console, progress_bar
 from merge.align import DEFAULT_ESTIMATOR
 
 bench_app = typer.Typer(name="bench", rich_markup_mode=None)
@@ -46,7 +46,7 @@ def bench(
             "--estimate",
             help="Place every scenario's maps with estimators (--estimator, default "
             f"{DEFAULT_ESTIMATOR}) instead of the true transforms. Scenarios of unknown poses "
-            "(unknown-poses-v0, unknown-poses-v1) always do.",
+            "(unknown-poses-v0, -v1, -v2) always do.",
         ),
     ] = False,
     estimator: Annotated[
@@ -66,6 +66,7 @@ def bench(
             "file.py:attribute, or a gridmerge.rules entry point (see docs/merge.md).",
         ),
     ] = None,
+    model: ModelOpt = None,
     executor: Annotated[
         str, typer.Option(help=f"{' or '.join(EXECUTORS)} (a process pool, or a Ray cluster).")
     ] = EXECUTORS[0],
@@ -78,8 +79,9 @@ def bench(
 ) -> None:
     """Compare the merge rules (naive, max, weighted, reject, oracle) and the estimators against the truth.
 
-    Each trial simulates a team, scores every robot map with the default
-    quality model, merges with every rule and measures ψ to the true map.
+    Each trial simulates a team, scores every robot map with the quality
+    model (the default, or --model), merges with every rule and measures ψ to
+    the true map.
     Where poses are unknown, each estimator places the maps in a trial of its
     own, and the summary counts right, wrong and refused placements.
     Results go to OUT/trials.csv (one row per trial and rule, written after
@@ -101,6 +103,7 @@ def bench(
         estimators=tuple(estimator or ()),
         methods=tuple(method or ()),
         record_trials=record_trials,
+        model=None if model is None else str(model),
     )
     rrd_path = None if no_rrd else (rrd or out / "bench.rrd")
     with progress_bar("trials", None) as advance:

@@ -160,6 +160,23 @@ def test_overlap_agreement_counts_inliers_conflicts_and_leaves_specks_out():
     assert align._score(walls, b, Pose2(0.0, 0.0, 0.0), conflict_weight=5.0) == 40 - 5 * 20
 
 
+def test_a_model_may_widen_the_inlier_radius():
+    """Walls 3 cells apart agree at a radius of 3 (confidence-v2's: a SLAM map bent by a degree is
+    that far off 10 m from where it is pinned), not at the sweeps' 2."""
+    d = np.zeros((30, 30), int)
+    d[5:25, 10] = 100
+    a = OccupancyGrid.from_trinary(d, 0.05)
+    b = OccupancyGrid.from_trinary(np.roll(d, 3, axis=1), 0.05)  # the wall at column 13
+    identity = Pose2(0.0, 0.0, 0.0)
+    assert overlap_agreement(a, b, identity)["inliers"] == 0
+    assert overlap_agreement(a, b, identity, inlier_radius_cells=3.0)["inliers"] == 40
+    assert CONFIDENCE_MODELS["confidence-v2"].inlier_radius_cells == 3.0
+    assert CONFIDENCE_MODELS["confidence-v1"].inlier_radius_cells == align.INLIER_RADIUS_CELLS == 2.0
+    wide = verify(a, b, identity, model=CONFIDENCE_MODELS["confidence-v2"])
+    narrow = verify(a, b, identity, model=CONFIDENCE_MODELS["confidence-v1"])
+    assert wide["inlier_ratio"] == 1.0 and narrow["inlier_ratio"] == 0.0
+
+
 def test_structure_needs_an_occupied_neighbour():
     occ = np.zeros((5, 5), bool)
     occ[0, 0] = True

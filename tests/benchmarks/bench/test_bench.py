@@ -142,3 +142,22 @@ def test_ray_executor_gives_the_local_table(baseline, tmp_path, capsys):
     assert code == 0, err
     assert json.loads(out)["ran"] == 3
     assert table(tmp_path) == table(baseline)
+
+
+def test_another_quality_model_scores_the_maps_and_a_resume_must_use_it(baseline, tmp_path, capsys):
+    """--model quality-v1 scores the same simulations: the rules that ignore quality merge the same
+    maps, the scores differ, and bench.json pins the model and its bytes."""
+    code, out, err = bench(capsys, "--out", str(tmp_path), "--model", "quality-v1", "--no-rrd", "--json")
+    assert code == 0, err
+    other, ours = table(tmp_path), table(baseline)
+    assert [r["psi_masked_cells"] for r in other if r["method"] == "max"] == [
+        r["psi_masked_cells"] for r in ours if r["method"] == "max"
+    ]
+    assert [r["input_quality"] for r in other] != [r["input_quality"] for r in ours]
+    cfg = json.loads((tmp_path / "bench.json").read_text())
+    assert cfg["model"] == "quality-v1" and len(cfg["model_sha256"]) == 64
+    assert "model" not in json.loads((baseline / "bench.json").read_text())  # older results resume
+    code, out, err = bench(capsys, "--out", str(tmp_path), "--no-rrd")  # the default model: refused
+    assert code == 2 and "bench.json" in err and len(err.strip().splitlines()) == 1
+    code, out, err = bench(capsys, "--out", str(tmp_path), "--model", "missing.pt", "--no-rrd")
+    assert code == 2 and "missing.pt: model file does not exist" in err
