@@ -12,6 +12,7 @@ from benchmarks.bench.runner import DEFAULT_OUT, BenchConfig
 from benchmarks.bench.scenarios import PRESETS
 from benchmarks.cli.app import JsonOpt, ModelOpt, app, emit_json, err_console, progress_bar
 from merge.align import DEFAULT_ESTIMATOR
+from quality.model import SHIPPED_MODELS
 
 bench_app = typer.Typer(name="bench", rich_markup_mode=None)
 app.add_typer(bench_app)
@@ -77,7 +78,7 @@ def bench(
     ] = False,
     json_out: JsonOpt = False,
 ) -> None:
-    """Compare the merge rules (naive, max, weighted, reject, oracle) and the estimators against the truth.
+    """Compare the merge rules (naive, max, weighted, reject, prune, oracle) and estimators with the truth.
 
     Each trial simulates a team, scores every robot map with the quality
     model (the default, or --model), merges with every rule and measures ψ to
@@ -103,7 +104,8 @@ def bench(
         estimators=tuple(estimator or ()),
         methods=tuple(method or ()),
         record_trials=record_trials,
-        model=None if model is None else str(model),
+        # A checkpoint by its absolute path, so that workers anywhere and a resume from elsewhere find it.
+        model=None if model is None else str(model) if str(model) in SHIPPED_MODELS else str(model.resolve()),
     )
     rrd_path = None if no_rrd else (rrd or out / "bench.rrd")
     with progress_bar("trials", None) as advance:

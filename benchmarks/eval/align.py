@@ -287,8 +287,9 @@ def fit_confidence(
     (:data:`merge.align.CONFIDENCE_SIGNS`), so that a few calibration cases
     cannot teach it that less overlap means more confidence. Its threshold is
     the smallest that accepts no wrong row under it (:func:`choose_threshold`).
-    ``form``: the model whose features the rows hold (its inlier prior and
-    ambiguity form, which the fitted model keeps); None: the plain form.
+    ``form``: the model whose features the rows hold (its inlier prior,
+    ambiguity form and inlier radius, which the fitted model keeps); None: the
+    plain form.
     """
     import scipy.optimize
 

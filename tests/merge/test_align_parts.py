@@ -508,13 +508,15 @@ def test_refine_converges_from_a_nearby_pose(offset):
 
 
 def test_the_fused_refinement_is_the_exact_cost_in_float32():
-    """sweep-v3's refinement minimises what sweep-v2's does: the same answer and figures on a copy."""
+    """sweep-v3's refinement minimises what sweep-v2's does: the same answer, overlap and ambiguity on a
+    copy (its confidence is another model's, so its inlier counts are at another radius)."""
     g = crop_unknown(room((70, 90)))
     b = moved(g, Pose2(0.4, -0.3, 0.5))
     v2, v3 = estimate(g, b, "sweep-v2"), estimate(g, b, "sweep-v3")
     assert math.hypot(v3.pose.x - v2.pose.x, v3.pose.y - v2.pose.y) < 0.05 * g.resolution_m
     assert abs(wrap_angle(v3.pose.yaw - v2.pose.yaw)) < math.radians(0.05)
-    assert v3.details["inliers"] == pytest.approx(v2.details["inliers"], rel=0.01)
+    assert v3.details["overlap_occupied"] == pytest.approx(v2.details["overlap_occupied"], rel=0.01)
+    assert v3.details["ambiguity"] == pytest.approx(v2.details["ambiguity"], abs=0.01)
 
 
 def test_sweep_estimate_runs_a_pyramid_on_a_large_pair():
