@@ -800,11 +800,11 @@ def _refiner(
 
             return at
 
-        def at_exact(pose: Pose2) -> np.ndarray:
+        def at_float64(pose: Pose2) -> np.ndarray:
             rows, cols = spec.world_to_rows_cols(_apply(pose, pts))
             return robust(dist, (cols - 0.5).astype(np.float32), (rows - 0.5).astype(np.float32))
 
-        return at_exact
+        return at_float64
 
     on_a, on_b = sampler(a, pts_b), sampler(b, pts_a)
 
