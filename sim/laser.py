@@ -235,17 +235,24 @@ def cast_discs(
     d = np.asarray(discs, np.float64).reshape(len(o), -1, 3)
     wx, wy, rad = d[..., 0] - o[:, :1], d[..., 1] - o[:, 1:], d[..., 2]  # (S, K)
     out = np.full(theta_rad.shape, np.inf)
+    # Only the circles within reach: a beam enters a circle no nearer than its centre's distance
+    # less its radius (the margin keeps every circle whose test below could pass by rounding).
+    sk = np.nonzero(np.hypot(wx, wy) - rad < laser.range_max_m + 1e-6)
+    if not sk[0].size:
+        return out
+    wx, wy, rad, s_of = wx[sk][:, None], wy[sk][:, None], rad[sk][:, None], sk[0]
     # along: where each beam passes closest to each circle's centre; half2: the squared half chord.
-    along = np.cos(theta_rad)[:, :, None] * wx[:, None, :]  # (S, B, K)
-    along += np.sin(theta_rad)[:, :, None] * wy[:, None, :]
+    th = theta_rad[s_of]  # (pairs, B): the beams of each (scan, circle) pair's scan
+    along = np.cos(th) * wx
+    along += np.sin(th) * wy
     half2 = along * along
-    half2 += (rad * rad - (wx * wx + wy * wy))[:, None, :]
-    scan, beam, disc = np.nonzero(half2 >= 0)  # the few beams whose line meets a circle
-    if scan.size:
-        a, h = along[scan, beam, disc], np.sqrt(half2[scan, beam, disc])
+    half2 += rad * rad - (wx * wx + wy * wy)
+    pair, beam = np.nonzero(half2 >= 0)  # the few beams whose line meets a circle
+    if pair.size:
+        a, h = along[pair, beam], np.sqrt(half2[pair, beam])
         enter = np.maximum(a - h, laser.range_min_m)
         ok = (a + h >= laser.range_min_m) & (enter < laser.range_max_m)
-        np.minimum.at(out, (scan[ok], beam[ok]), enter[ok])
+        np.minimum.at(out, (s_of[pair[ok]], beam[ok]), enter[ok])
     return out
 
 

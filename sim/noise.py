@@ -167,7 +167,9 @@ class SurfaceField:
         # np.minimum/np.maximum: the same as np.clip, without its slow Python wrapper (a hot path).
         c = np.minimum(np.maximum(((x - self.x0) / self.PATCH_M).astype(np.int64), 0), w - 1)
         r = np.minimum(np.maximum(((y - self.y0) / self.PATCH_M).astype(np.int64), 0), h - 1)
-        return self.values[r, c]
+        r *= w
+        r += c
+        return self.values.ravel().take(r)  # values[r, c], by flat index: one gather, not two
 
 
 #: Chance that a beam ending on a dark patch returns nothing (an invalid reading, ``nan``).

@@ -21,6 +21,7 @@ from sim import (
     make_world,
     sample_starts,
 )
+from sim.laser import cast_discs
 from sim.noise import Odometry, ScanNoise
 from sim.run import CAST_RESOLUTION_M
 
@@ -99,6 +100,26 @@ def test_fast_cast_sees_other_robots():
     errs = np.concatenate(errs)
     assert on_robots > 20
     assert np.median(errs) <= 1.0 and (errs <= 2).mean() >= 0.97
+
+
+def test_cast_discs_reach_and_scan_pairing():
+    # The circles out of reach are skipped before the beams are intersected: one whose near edge
+    # lies just inside the range is still seen, one just beyond is not, and each hit lands on the
+    # scan that saw it (scan 0's circle is out of reach, scan 1's and scan 2's are not).
+    laser = LaserConfig(range_min_m=0.1, range_max_m=8.0)
+    origins = np.array([[0.0, 0.0], [0.0, 0.0], [5.0, 5.0]])
+    theta = np.array([[0.0, math.pi / 2], [0.0, math.pi / 2], [0.0, math.pi]])
+    discs = np.array(
+        [
+            [[8.2, 0.0, 0.15], [0.0, 30.0, 0.5]],
+            [[8.1, 0.0, 0.15], [0.0, 30.0, 0.5]],
+            [[40.0, 5.0, 0.15], [3.0, 5.0, 0.5]],
+        ]
+    )
+    out = cast_discs(origins, theta, discs, laser)
+    assert out[0].tolist() == [math.inf, math.inf]
+    assert out[1, 0] == pytest.approx(7.95, abs=1e-12) and out[1, 1] == math.inf
+    assert out[2, 0] == math.inf and out[2, 1] == pytest.approx(1.5, abs=1e-12)
 
 
 def test_laser_angles_and_validation():
