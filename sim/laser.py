@@ -242,9 +242,10 @@ def cast_discs(
         return out
     wx, wy, rad, s_of = wx[sk][:, None], wy[sk][:, None], rad[sk][:, None], sk[0]
     # along: where each beam passes closest to each circle's centre; half2: the squared half chord.
-    th = theta_rad[s_of]  # (pairs, B): the beams of each (scan, circle) pair's scan
-    along = np.cos(th) * wx
-    along += np.sin(th) * wy
+    # (pairs, B): the beams of each (scan, circle) pair's scan; cos and sin taken over all the
+    # scans, as before the culling, so that no SIMD path can round a beam differently.
+    along = np.cos(theta_rad)[s_of] * wx
+    along += np.sin(theta_rad)[s_of] * wy
     half2 = along * along
     half2 += rad * rad - (wx * wx + wy * wy)
     pair, beam = np.nonzero(half2 >= 0)  # the few beams whose line meets a circle
