@@ -223,8 +223,9 @@ def cast_discs(
     """Ranges ``(S, B)`` to the nearest circle of ``discs`` ``(S, K, 3)`` (x, y, radius) seen by each scan.
 
     Scan ``s`` starts at ``origins_xy[s]`` and runs along world angles
-    ``theta_rad[s]``. Exact ray-circle intersections, vectorised over scans,
-    beams and circles; a beam that starts inside a circle returns
+    ``theta_rad[s]``. Exact ray-circle intersections, vectorised over the beams
+    and the (scan, circle) pairs within reach (the other robots of a big world
+    are mostly beyond the range); a beam that starts inside a circle returns
     ``range_min_m``, one that meets none ``inf``.
 
     >>> cast_discs(np.zeros((1, 2)), np.array([[0.0, np.pi / 2]]), np.array([[[2.0, 0.0, 0.5]]]),
