@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -74,6 +75,7 @@ def test_the_simulation_steps_as_run_simulation_runs():
     assert [r.map for r in sim.result().robots] == [r.map for r in ran.robots]
 
 
+@functools.cache  # odometry-v0's runs serve both versions' cases
 def _final_errors(mapper: str, seed: int) -> tuple[float, float]:
     """Final position (m) and heading (rad) error of a robot at level 0.3 after a run that revisits places."""
     cfg = SimConfig(
