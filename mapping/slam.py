@@ -72,6 +72,9 @@ class SlamConfig:
     motion_cost: float = 0.0
     #: Pull of the refinement towards the searched pose, per point (:func:`mapping.scan_match.refine`).
     refine_prior_weight: float = 0.0
+    #: Match against the last finished submap and the current one (Cartographer's local SLAM), not
+    #: the whole map (Hector's): a revisit is then left to loop closure instead of the front end.
+    local_map: bool = False
     # back end
     loop_closure: bool = True
     submap_keyframes: int = 20
@@ -224,7 +227,8 @@ class Slam:
         self._scans: list[_ScanRecord] = []
         self._last_kf_odom: Pose2 | None = None  # None until the first scan, which fixes the map frame
         self._spec: GridSpec | None = None
-        self._maps: dict[str, np.ndarray] = {}  # "all" keyframes; "old" submaps, for loop closure
+        # "all" keyframes; "old" submaps, for loop closure; "local" ones, for ``config.local_map``
+        self._maps: dict[str, np.ndarray] = {}
         self._old_upto = 0  # keyframes [0, _old_upto) are in the old map
 
     # -- the maps ----------------------------------------------------------------------
@@ -252,7 +256,8 @@ class Slam:
             origin = np.floor(lo / res) * res - block * res / 2
             side = round(2 * reach / res) + block
             self._spec = GridSpec((side, side), res, Pose2(float(origin[0]), float(origin[1]), 0.0))
-            self._maps = {k: np.zeros(self._spec.shape, np.float32) for k in ("all", "old")}
+            names = ("all", "old", "local") if c.local_map else ("all", "old")
+            self._maps = {k: np.zeros(self._spec.shape, np.float32) for k in names}
             return
         ox, oy, _ = self._spec.origin
         h, w = self._spec.shape
@@ -284,7 +289,7 @@ class Slam:
         )
 
     def _render(self) -> None:
-        """Both maps again from their keyframes at their current poses (after the graph moved them).
+        """The maps again from their keyframes at their current poses (after the graph moved them).
 
         The old map's keyframes are the first ones of the whole map, and
         integration is cellwise, so the whole map starts as a copy of the old one:
@@ -297,6 +302,15 @@ class Slam:
         self._maps["all"][:] = self._maps["old"]
         for kf in self.keyframes[self._old_upto :]:
             self._insert(kf)
+        if self.config.local_map:
+            self._render_local()
+
+    def _render_local(self) -> None:
+        """The local map from its keyframes: the last finished submap's and the current one's."""
+        n, size = len(self.keyframes), self.config.submap_keyframes
+        self._maps["local"][:] = 0.0
+        for kf in self.keyframes[max(0, (n // size - 1) * size) :]:
+            self._insert(kf, "local")
 
     def _points(self, kf: _Keyframe) -> np.ndarray:
         """The scan's hits as ``(N, 2)`` points in the robot frame, thinned evenly to ``max_points``."""
@@ -352,8 +366,7 @@ class Slam:
         c = self.config
         if self._last_kf_odom is None:  # the first scan fixes the map frame
             self._last_kf_odom = odom
-            self.keyframes.append(_Keyframe(t_s, _IDENTITY, ranges, angles, True))
-            self._insert(self.keyframes[0])
+            self._append_keyframe(_Keyframe(t_s, _IDENTITY, ranges, angles, True))
             self._scans.append(_ScanRecord(t_s, 0, _IDENTITY))
             return _IDENTITY
         last = self.keyframes[-1]
@@ -366,7 +379,8 @@ class Slam:
         kf = _Keyframe(t_s, predicted, ranges, angles, False)
         points = self._points(kf)
         if len(points) >= 3:
-            m = self._match("all", points, predicted, c.search_xy_m, c.search_turn_rad, c.turn_step_rad)
+            front = "local" if c.local_map else "all"
+            m = self._match(front, points, predicted, c.search_xy_m, c.search_turn_rad, c.turn_step_rad)
             if m.score >= c.min_match_score:
                 kf.pose, kf.matched = m.pose, True
         self.fallbacks += not kf.matched
@@ -374,6 +388,16 @@ class Slam:
         self._last_kf_odom = odom
         self._scans.append(_ScanRecord(t_s, len(self.keyframes) - 1, _IDENTITY))
         return kf.pose
+
+    def _append_keyframe(self, kf: _Keyframe) -> None:
+        """Add a keyframe and insert its scan into the map and, with ``local_map``, the local map."""
+        self.keyframes.append(kf)
+        self._insert(kf)
+        if self.config.local_map:  # a finished submap starts the local map afresh; else the scan joins it
+            if len(self.keyframes) % self.config.submap_keyframes == 0:
+                self._render_local()
+            else:
+                self._insert(kf, "local")
 
     # -- the back end ------------------------------------------------------------------
     def _add_keyframe(self, kf: _Keyframe, points: np.ndarray) -> None:
@@ -386,8 +410,7 @@ class Slam:
         self.edges.append(
             Edge(prev, prev + 1, self.keyframes[prev].pose.inverse().compose(kf.pose), sxy, syaw)
         )
-        self.keyframes.append(kf)
-        self._insert(kf)
+        self._append_keyframe(kf)
         k = prev + 1
         if not (c.loop_closure and k % c.loop_every == 0 and len(points) >= 3):
             return
