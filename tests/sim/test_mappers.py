@@ -17,8 +17,8 @@ SHORT = dict(world="office-v0", duration_s=12.0, resolution_m=0.1, noise_levels=
 
 
 def test_mapper_ids_are_checked_and_given_per_robot():
-    assert set(MAPPERS) == {"odometry-v0", "scan-match-v0", "graph-v0", "scan-match-v1", "graph-v1"}
-    with pytest.raises(ConfigError, match="unknown mapper 'graph-v9'; did you mean 'graph-v1'"):
+    assert set(MAPPERS) == {"odometry-v0"} | {f"{m}-v{v}" for m in ("scan-match", "graph") for v in range(3)}
+    with pytest.raises(ConfigError, match="unknown mapper 'graph-v9'; did you mean 'graph-v"):
         SimConfig(mapper="graph-v9")
     with pytest.raises(ConfigError, match="3 mappers for 2 robots"):
         SimConfig(robot_count=2, mapper=("graph-v0",) * 3)
@@ -28,7 +28,7 @@ def test_mapper_ids_are_checked_and_given_per_robot():
     )
 
 
-@pytest.mark.parametrize("version", [0, 1])
+@pytest.mark.parametrize("version", [0, 1, 2])
 def test_weakness_grows_with_the_level(version):
     lo, mid, hi = (SlamWeakness.from_level(v, version) for v in (0.0, 0.5, 1.0))
     assert lo.search_xy_m > mid.search_xy_m > hi.search_xy_m
@@ -37,7 +37,7 @@ def test_weakness_grows_with_the_level(version):
     assert lo.loop_min_score > mid.loop_min_score > hi.loop_min_score
     assert lo.max_points >= mid.max_points >= hi.max_points
     # Level 0 is what real logs get: the algorithm as configured, the same for both versions' windows.
-    assert (lo.search_xy_m, lo.search_turn_deg, lo.max_points) == (0.2, 6.0, (120, 80)[version])
+    assert (lo.search_xy_m, lo.search_turn_deg, lo.max_points) == (0.2, 6.0, (120, 80, 80)[version])
 
 
 @pytest.mark.parametrize("mapper", sorted(MAPPERS))
@@ -76,15 +76,22 @@ def test_the_simulation_steps_as_run_simulation_runs():
 
 
 @functools.cache  # odometry-v0's runs serve both versions' cases
-def _final_errors(mapper: str, seed: int) -> tuple[float, float]:
+def _final_errors(
+    mapper: str, seed: int, world: str = "office-v0", duration_s: float = 120.0
+) -> tuple[float, float]:
     """Final position (m) and heading (rad) error of a robot at level 0.3 after a run that revisits places."""
     cfg = SimConfig(
-        world="office-v0", robot_count=1, noise_levels=0.3, seed=seed, duration_s=120.0, mapper=mapper
+        world=world, robot_count=1, noise_levels=0.3, seed=seed, duration_s=duration_s, mapper=mapper
     )
     r = run_simulation(cfg).robots[0]
     est = r.map_to_world.compose(Pose2(*r.trajectory.est[-1]))
     true = r.trajectory.true[-1]
     return math.hypot(est.x - true[0], est.y - true[1]), abs(math.remainder(est.yaw - true[2], 2 * math.pi))
+
+
+def _wins(errs: dict, a: str, b: str, i: int) -> int:
+    """On how many runs ``a`` ends nearer the truth than ``b``: in position (``i=0``) or heading (1)."""
+    return sum(x[i] < y[i] for x, y in zip(errs[a], errs[b], strict=True))
 
 
 @pytest.mark.slow
@@ -93,14 +100,36 @@ def test_scan_matching_earns_its_keep_and_closures_do_not_break_the_map(version,
     scan_match, graph = f"scan-match-{version}", f"graph-{version}"
     seeds = range(5)
     errs = {m: [_final_errors(m, s) for s in seeds] for m in ("odometry-v0", scan_match, graph)}
-    wins = lambda a, b, i: sum(x[i] < y[i] for x, y in zip(errs[a], errs[b], strict=True))  # noqa: E731
     # Scan matching beats odometry on most seeds, in position and in heading.
-    assert wins(scan_match, "odometry-v0", 0) >= 4 and wins(scan_match, "odometry-v0", 1) >= 4
-    # The issue also asks the closures to beat scan matching on most seeds. They do not, so it
-    # is not asserted: measured 2026-12-17 (AMD EPYC, AVX2), graph-v1 against scan-match-v1 is
+    assert _wins(errs, scan_match, "odometry-v0", 0) >= 4 and _wins(errs, scan_match, "odometry-v0", 1) >= 4
+    # Closures are not asked to beat scan matching here (test_loop_closure_earns_its_keep asks
+    # it of version 2): measured 2026-12-17 (AMD EPYC, AVX2), graph-v1 against scan-match-v1 is
     # better in position on 3 seeds of 5 and in heading on 2 (seeds 0-11: 4 and 5 better, 4 and
     # 3 worse, 4 tied where no closure moved the end); on 2026-12-16, on another machine, 4 and 3
     # (scan matching's figures are the same there and here, the graph's are not; why was not
     # isolated). Scan-to-map matching against the whole map already pulls a revisit back when its
     # drift is within the search window. What every version must do is not break the map.
     assert all(pos < bound_m and yaw < math.radians(bound_deg) for pos, yaw in errs[graph])
+
+
+@pytest.mark.slow
+def test_loop_closure_earns_its_keep():
+    """graph-v2's front end matches against its local map only, so a revisit is the closures' to mend.
+
+    Measured 2026-12-17 on warehouse-v1 (aisles, clutter, people), 240 s, level 0.3, seeds 0-4:
+    graph-v2 ends 0.004-0.079 m and 0.03-1.07 deg off, scan-match-v2 0.069-0.390 m and 0.63-1.96
+    deg, nearer on all 5 seeds in both. (graph-v1 against scan-match-v1, whose front end matches
+    against the whole map: nearer on 1 seed of 5, farther on 3, tied on 1, in position and in heading.)
+    """
+    seeds = range(5)
+    run = ("warehouse-v1", 240.0)
+    errs = {
+        m: [_final_errors(m, s, *run) for s in seeds] for m in ("odometry-v0", "scan-match-v2", "graph-v2")
+    }
+    assert (
+        _wins(errs, "graph-v2", "scan-match-v2", 0) >= 4 and _wins(errs, "graph-v2", "scan-match-v2", 1) >= 4
+    )
+    assert (
+        _wins(errs, "scan-match-v2", "odometry-v0", 0) >= 4
+        and _wins(errs, "scan-match-v2", "odometry-v0", 1) >= 4
+    )
