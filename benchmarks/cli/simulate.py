@@ -15,7 +15,7 @@ from sim.explore import CONTROLLERS
 from sim.mappers import MAPPERS
 
 #: The mapper of `gridmerge simulate`: SLAM, as real robots map (the library's default stays odometry-v0).
-SIMULATE_MAPPER = "graph-v1"
+SIMULATE_MAPPER = "graph-v2"
 
 
 def parse_noise(text: str) -> tuple[float, ...]:

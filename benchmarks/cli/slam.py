@@ -13,7 +13,7 @@ from sim.mappers import MAPPERS
 #: Readings beyond this are no return: the Freiburg logs' SICK LMS is not trusted further
 #: (Intel's longest reading is 26.4 m; its no-return value is 81.83 m).
 LOG_RANGE_MAX_M = 30.0
-DEFAULT_LOG_MAPPER = "graph-v1"
+DEFAULT_LOG_MAPPER = "graph-v2"
 
 LogArg = Annotated[
     Path, typer.Argument(help="A CARMEN log (.clf, or .clf.bz2): FLASER or ROBOTLASER1 lines.")

@@ -22,12 +22,12 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
     p.add_argument("--robots", default="2,4,8", help="robot counts, comma-separated")
     p.add_argument(
-        "--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v0 graph-v1)"
+        "--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v1 graph-v2)"
     )
     p.add_argument("--world", action="append", help="world ids (repeatable; default office-v0 office-v1)")
     args = p.parse_args()
     laser = LaserConfig(beams=360, rate_hz=10.0)
-    mappers = args.mapper or ["odometry-v0", "graph-v0", "graph-v1"]
+    mappers = args.mapper or ["odometry-v0", "graph-v1", "graph-v2"]
     worlds = args.world or ["office-v0", "office-v1"]
     table = {w: _world_rows(w, mappers, args, laser) for w in worlds}
     first = next(iter(table[worlds[-1]][mappers[-1]].values()))

@@ -32,7 +32,7 @@ def test_slam_writes_the_map_and_one_pose_per_scan(tmp_path, capsys):
     code, out, err = run_cli(["slam", str(log), "--out", str(tmp_path / "o"), "--json"], capsys)
     assert code == 0, err
     summary = json.loads(out)
-    assert summary["scans"] == 40 and summary["mapper"] == "graph-v1" and summary["keyframes"] >= 5
+    assert summary["scans"] == 40 and summary["mapper"] == "graph-v2" and summary["keyframes"] >= 5
     rows = (tmp_path / "o" / "trajectory.csv").read_text().splitlines()
     assert rows[0] == "timestamp,x,y,yaw" and len(rows) == 41
     last = [float(v) for v in rows[-1].split(",")]
@@ -66,7 +66,8 @@ def test_a_malformed_log_line_is_exit_2_with_its_number_and_no_output(tmp_path, 
     assert code == 2 and "line 4" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
     code, _, err = run_cli(["slam", str(log), "--out", str(tmp_path / "o"), "--mapper", "graph-v9"], capsys)
-    assert code == 2 and "valid: odometry-v0, scan-match-v0, graph-v0, scan-match-v1, graph-v1" in err
+    valid = "odometry-v0, scan-match-v0, graph-v0, scan-match-v1, graph-v1, scan-match-v2, graph-v2"
+    assert code == 2 and f"valid: {valid}" in err
 
 
 def test_set_replaces_slam_settings_and_bad_ones_are_exit_2_before_any_output(tmp_path, capsys):
