@@ -4,7 +4,9 @@ The front end works the way Hector SLAM and Cartographer's local matcher do:
 a motion filter (as in gmapping and Cartographer) picks keyframes, each
 keyframe's scan is matched against the robot's own map around the pose that
 odometry predicts (:mod:`mapping.scan_match`: correlative search, then
-Gauss-Newton), and the scan is inserted at the matched pose. A match that
+Gauss-Newton), and the scan is inserted at the matched pose. The map matched
+against is the whole map (as Hector's) or, with :attr:`SlamConfig.local_map`,
+the last finished submap and the current one (as Cartographer's local SLAM). A match that
 scores below :attr:`SlamConfig.min_match_score` is not trusted: the pose falls
 back to odometry for that scan, as gmapping does. With ``motion_cost`` and
 ``refine_prior_weight`` (0 by default) a pose pays for its distance from the

@@ -10,13 +10,13 @@
   of sliding to a window's edge), and a sparser motion filter (keyframes every
   0.3 m or 20°, 80 points, a loop search every 10 keyframes) for speed, and
   loop closures trusted half as much (0.1 m, 2°).
-  ``graph-v1`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
 * ``scan-match-v2`` and ``graph-v2``: version 1 whose front end matches
   against a local map, the last finished submap and the current one, as
   Cartographer's local SLAM does, instead of the whole map, as Hector does. A
   revisit is then the back end's to close: with the whole map the front end
   already pulls it back when its drift lies within the search window, so
   closures had little left to mend (docs/sim.md has the figures).
+  ``graph-v2`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
 (:class:`SlamWeakness`: the search window, the refinement's iterations, the
@@ -75,7 +75,7 @@ WEAKNESS_PRESETS = {
     0: (SlamWeakness(0.2, 6.0, 10, 0.65, 120), SlamWeakness(0.08, 2.0, 1, 0.45, 120)),
     1: (SlamWeakness(0.2, 6.0, 10, 0.65, 80), SlamWeakness(0.12, 3.0, 2, 0.5, 30)),
 }
-WEAKNESS_PRESETS[2] = WEAKNESS_PRESETS[1]
+WEAKNESS_PRESETS[2] = WEAKNESS_PRESETS[1]  # version 2 changes the front end's map, not the weaknesses
 
 
 class Mapper(Protocol):
@@ -183,6 +183,7 @@ SLAM_VERSIONS: dict[int, dict] = {
         sigma_loop_yaw_rad=math.radians(2.0),
     ),
 }
+#: Version 2: version 1 matching against the local map (Cartographer's local SLAM, not Hector's whole map).
 SLAM_VERSIONS[2] = {**SLAM_VERSIONS[1], "local_map": True}
 
 
@@ -225,6 +226,8 @@ MAPPERS: dict[str, MapperFactory] = {
     },
 }
 DEFAULT_MAPPER = "odometry-v0"
+#: The SLAM the tools use unless told otherwise (``gridmerge simulate``, ``gridmerge slam``).
+SLAM_MAPPER = "graph-v2"
 
 
 def check_mapper(mapper_id: str) -> str:

@@ -9,7 +9,6 @@ import typer
 
 from benchmarks.cli.app import JsonOpt, ModelOpt, app, emit_json, progress_bar
 from benchmarks.cli.slam import (
-    DEFAULT_LOG_MAPPER,
     LOG_RANGE_MAX_M,
     LogArg,
     MapperOpt,
@@ -26,6 +25,7 @@ from benchmarks.eval.config import (
     RealismConfig,
     RuleStudyConfig,
 )
+from sim.mappers import SLAM_MAPPER
 
 eval_app = typer.Typer(
     name="eval",
@@ -316,7 +316,7 @@ def slam_report(
     relations: Annotated[
         Path, typer.Argument(help="The benchmark's relations (t1 t2 x y z roll pitch yaw).")
     ],
-    mapper: MapperOpt = DEFAULT_LOG_MAPPER,
+    mapper: MapperOpt = SLAM_MAPPER,
     range_max: RangeOpt = LOG_RANGE_MAX_M,
     set_: SetOpt = None,
     trajectory: Annotated[

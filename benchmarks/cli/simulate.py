@@ -12,10 +12,7 @@ from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
 from mapping import ConfigError, GridmergeError, check_writable_dir
 from sim import LaserConfig, SimConfig, make_world, run_simulation, world_ids, write_run
 from sim.explore import CONTROLLERS
-from sim.mappers import MAPPERS
-
-#: The mapper of `gridmerge simulate`: SLAM, as real robots map (the library's default stays odometry-v0).
-SIMULATE_MAPPER = "graph-v2"
+from sim.mappers import MAPPERS, SLAM_MAPPER
 
 
 def parse_noise(text: str) -> tuple[float, ...]:
@@ -69,7 +66,7 @@ def simulate(
             help=f"How each robot maps: {', '.join(MAPPERS)}; one for all robots, or one per robot "
             "(graph-v0,odometry-v0).",
         ),
-    ] = SIMULATE_MAPPER,
+    ] = SLAM_MAPPER,  # SLAM, as real robots map (the library's default stays odometry-v0)
     controller: Annotated[
         str, typer.Option("--controller", help=" or ".join(sorted(CONTROLLERS)) + ".")
     ] = SimConfig.controller,

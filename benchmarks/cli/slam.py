@@ -8,12 +8,11 @@ from typing import Annotated
 import typer
 
 from benchmarks.cli.app import JsonOpt, app, emit_json, progress_bar
-from sim.mappers import MAPPERS
+from sim.mappers import MAPPERS, SLAM_MAPPER
 
 #: Readings beyond this are no return: the Freiburg logs' SICK LMS is not trusted further
 #: (Intel's longest reading is 26.4 m; its no-return value is 81.83 m).
 LOG_RANGE_MAX_M = 30.0
-DEFAULT_LOG_MAPPER = "graph-v2"
 
 LogArg = Annotated[
     Path, typer.Argument(help="A CARMEN log (.clf, or .clf.bz2): FLASER or ROBOTLASER1 lines.")
@@ -82,7 +81,7 @@ def map_recorded_log(
 def slam(
     log: LogArg,
     out: Annotated[Path, typer.Option("--out", help="Folder for map.{pgm,yaml} and trajectory.csv.")],
-    mapper: MapperOpt = DEFAULT_LOG_MAPPER,
+    mapper: MapperOpt = SLAM_MAPPER,
     range_max: RangeOpt = LOG_RANGE_MAX_M,
     set_: SetOpt = None,
     json_out: JsonOpt = False,

@@ -20,10 +20,10 @@ import sys
 
 import numpy as np
 
-from benchmarks.cli.simulate import SIMULATE_MAPPER
 from mapping import Pose2
 from quality.metrics import picture_distance, rigid_fit_inlier_share
 from sim import SimConfig, run_simulation
+from sim.mappers import SLAM_MAPPER
 
 LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 MAPPERS = ("odometry-v0", "graph-v0", "graph-v1", "graph-v2")
@@ -111,7 +111,7 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def inlier_check(seeds: int = 10, mapper: str = SIMULATE_MAPPER, duration_s: float = 90.0) -> dict:
+def inlier_check(seeds: int = 10, mapper: str = SLAM_MAPPER, duration_s: float = 90.0) -> dict:
     """The SLAM issue's check: 2 robots at level 0.3 in office-v0 for 90 s, seeds 0..9, each robot's share."""
     out = []
     for seed in range(seeds):
@@ -134,7 +134,7 @@ def inlier_check(seeds: int = 10, mapper: str = SIMULATE_MAPPER, duration_s: flo
 
 
 def picture(
-    path: str, levels=(0.0, 0.5, 1.0), seed: int = 0, duration_s: float = 60.0, mapper: str = SIMULATE_MAPPER
+    path: str, levels=(0.0, 0.5, 1.0), seed: int = 0, duration_s: float = 60.0, mapper: str = SLAM_MAPPER
 ) -> None:
     """The truth and one robot's world-aligned map at each level, side by side, as a PNG."""
     import cv2
@@ -184,7 +184,7 @@ def main() -> None:
     )
     args = p.parse_args()
     if args.picture:
-        picture(args.picture, duration_s=args.duration, mapper=(args.mapper or [SIMULATE_MAPPER])[0])
+        picture(args.picture, duration_s=args.duration, mapper=(args.mapper or [SLAM_MAPPER])[0])
         return
     if args.inliers:
         sys.stdout.write(json.dumps({m: inlier_check(mapper=m) for m in args.mapper or MAPPERS}) + "\n")
