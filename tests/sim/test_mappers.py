@@ -118,8 +118,10 @@ def test_loop_closure_earns_its_keep():
 
     Measured 2026-12-17 on warehouse-v1 (aisles, clutter, people), 240 s, level 0.3, seeds 0-4:
     graph-v2 ends 0.004-0.079 m and 0.03-1.07 deg off, scan-match-v2 0.069-0.390 m and 0.63-1.96
-    deg, nearer on all 5 seeds in both. (graph-v1 against scan-match-v1, whose front end matches
-    against the whole map: nearer on 1 seed of 5, farther on 3, tied on 1, in position and in heading.)
+    deg, nearer on all 5 seeds in both; on seeds 0-11, nearer on 9 in position and 10 in heading.
+    Graph bytes differ between machines, so "most" is asked (3 of 5), not what this machine gave.
+    graph-v1 against scan-match-v1, whose front end matches against the whole map, fails it:
+    nearer on 1 seed of 5, farther on 3, tied on 1, in position and in heading.
     """
     seeds = range(5)
     run = ("warehouse-v1", 240.0)
@@ -127,7 +129,7 @@ def test_loop_closure_earns_its_keep():
         m: [_final_errors(m, s, *run) for s in seeds] for m in ("odometry-v0", "scan-match-v2", "graph-v2")
     }
     assert (
-        _wins(errs, "graph-v2", "scan-match-v2", 0) >= 4 and _wins(errs, "graph-v2", "scan-match-v2", 1) >= 4
+        _wins(errs, "graph-v2", "scan-match-v2", 0) >= 3 and _wins(errs, "graph-v2", "scan-match-v2", 1) >= 3
     )
     assert (
         _wins(errs, "scan-match-v2", "odometry-v0", 0) >= 4
