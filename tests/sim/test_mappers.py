@@ -36,7 +36,7 @@ def test_weakness_grows_with_the_level(version):
     assert lo.refine_iterations > mid.refine_iterations > hi.refine_iterations
     assert lo.loop_min_score > mid.loop_min_score > hi.loop_min_score
     assert lo.max_points >= mid.max_points >= hi.max_points
-    # Level 0 is what real logs get: the algorithm as configured, the same for both versions' windows.
+    # Level 0 is what real logs get: the algorithm as configured, the same windows for every version.
     assert (lo.search_xy_m, lo.search_turn_deg, lo.max_points) == (0.2, 6.0, (120, 80, 80)[version])
 
 
