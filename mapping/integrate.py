@@ -67,15 +67,27 @@ def beam_endpoints(
     return xy, hit[keep]
 
 
+@dataclass(frozen=True)
+class ScanFootprint:
+    """The cells one scan observes in a grid, within the window of the grid that the scan spans.
+
+    ``free`` is a uint8 bitmap (1 = observed free) of the shape of
+    ``grid[slices]``, and ``hits`` the ``(row, col)`` window coordinates of the
+    occupied cells (possibly repeated), never also free. Kept apart from the
+    update so that a scan inserted into several maps at one pose is traced once.
+    """
+
+    slices: tuple[slice, slice]
+    free: np.ndarray
+    hits: np.ndarray
+
+
 def scan_window(
     spec: GridSpec, origin_xy: tuple[float, float], ends_xy: np.ndarray, hit: np.ndarray
-) -> tuple[tuple[slice, slice], np.ndarray, np.ndarray] | None:
-    """The cells a scan observes, within the window of the grid that the scan spans.
+) -> ScanFootprint | None:
+    """The cells a scan observes (None when the scan misses the grid).
 
-    Returns ``(grid_slices, free, hits)``: ``free`` is a uint8 bitmap (1 = observed
-    free) of the shape of ``grid[grid_slices]``, and ``hits`` the ``(row, col)``
-    window coordinates of the occupied cells (possibly repeated), never also free. None when
-    the scan misses the grid. All beams are rasterised in one ``cv2.polylines``
+    All beams are rasterised in one ``cv2.polylines``
     call (8-connected Bresenham in C) on a bitmap holding every endpoint, so
     OpenCV never clips a line and each beam's cells are exactly those of
     :func:`trace_cells_reference`.
@@ -108,7 +120,7 @@ def scan_window(
     hits = hits[(hits[:, 0] >= 0) & (hits[:, 0] < r1 - r0) & (hits[:, 1] >= 0) & (hits[:, 1] < c1 - c0)]
     free = free[r0 - lo[0] : r1 - lo[0], c0 - lo[1] : c1 - lo[1]]
     free[hits[:, 0], hits[:, 1]] = 0  # occupied wins within a scan
-    return np.s_[r0:r1, c0:c1], free, hits
+    return ScanFootprint(np.s_[r0:r1, c0:c1], free, hits)
 
 
 def trace_cells(
@@ -118,9 +130,9 @@ def trace_cells(
     window = scan_window(spec, origin_xy, ends_xy, hit)
     if window is None:
         return np.empty(0, np.int64), np.empty(0, np.int64)
-    (rows, cols), free, hits = window
-    flat = np.arange(spec.shape[0] * spec.shape[1]).reshape(spec.shape)[rows, cols]
-    return flat[free.view(bool)], np.unique(flat[hits[:, 0], hits[:, 1]])
+    hits = window.hits
+    flat = np.arange(spec.shape[0] * spec.shape[1]).reshape(spec.shape)[window.slices]
+    return flat[window.free.view(bool)], np.unique(flat[hits[:, 0], hits[:, 1]])
 
 
 def trace_cells_reference(
@@ -166,6 +178,35 @@ def _bresenham(r0: int, c0: int, r1: int, c1: int) -> list[tuple[int, int]]:
     return cells
 
 
+def scan_footprint(
+    spec: GridSpec,
+    ranges_m: np.ndarray,
+    angles_rad: np.ndarray,
+    sensor_pose: Pose2,
+    *,
+    range_min_m: float,
+    range_max_m: float,
+    free_limit_m: float | None = None,
+) -> ScanFootprint | None:
+    """The cells a scan from ``sensor_pose`` observes in a grid of ``spec`` (None when it misses)."""
+    ends, hit = beam_endpoints(ranges_m, angles_rad, sensor_pose, range_min_m, range_max_m, free_limit_m)
+    return scan_window(spec, (sensor_pose.x, sensor_pose.y), ends, hit)
+
+
+def add_footprint(
+    logodds: np.ndarray, footprint: ScanFootprint | None, model: InverseSensorModel = InverseSensorModel()
+) -> None:
+    """Apply one scan's observations to a writable float32 log-odds array, in place."""
+    if footprint is None:
+        return
+    view = logodds[footprint.slices]  # cv2 updates this view of ``logodds`` in place
+    cv2.add(view, model.logodds_free, dst=view, mask=footprint.free)
+    cv2.max(view, model.logodds_min, dst=view)  # a no-op for cells already within bounds
+    rr, cc = footprint.hits[:, 0], footprint.hits[:, 1]
+    # Repeated hits assign the same value, computed from the pre-scan cells: one update each.
+    view[rr, cc] = np.minimum(view[rr, cc] + np.float32(model.logodds_occ), np.float32(model.logodds_max))
+
+
 def integrate_scan_into(
     logodds: np.ndarray,
     spec: GridSpec,
@@ -183,17 +224,16 @@ def integrate_scan_into(
         raise ValueError(
             f"need float32 logodds of the grid's shape {spec.shape}, got {logodds.dtype} {logodds.shape}"
         )
-    ends, hit = beam_endpoints(ranges_m, angles_rad, sensor_pose, range_min_m, range_max_m, free_limit_m)
-    window = scan_window(spec, (sensor_pose.x, sensor_pose.y), ends, hit)
-    if window is None:
-        return
-    slices, free, hits = window
-    view = logodds[slices]  # cv2 updates this view of ``logodds`` in place
-    cv2.add(view, model.logodds_free, dst=view, mask=free)
-    cv2.max(view, model.logodds_min, dst=view)  # a no-op for cells already within bounds
-    rr, cc = hits[:, 0], hits[:, 1]
-    # Repeated hits assign the same value, computed from the pre-scan cells: one update each.
-    view[rr, cc] = np.minimum(view[rr, cc] + np.float32(model.logodds_occ), np.float32(model.logodds_max))
+    footprint = scan_footprint(
+        spec,
+        ranges_m,
+        angles_rad,
+        sensor_pose,
+        range_min_m=range_min_m,
+        range_max_m=range_max_m,
+        free_limit_m=free_limit_m,
+    )
+    add_footprint(logodds, footprint, model)
 
 
 def integrate_scan(

@@ -17,6 +17,7 @@ as Hector SLAM does. Points are ``(N, 2)`` arrays in the robot frame, metres.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -73,14 +74,9 @@ class LikelihoodField:
         if not occupied.any():
             return cls(np.zeros(spec.shape, np.float32), spec)
         d_cells = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        step_m = spec.resolution_m / DISTANCE_STEPS
-        n = int(math.ceil(5 * sigma_m / step_m)) + 1  # beyond 5 sigma the field is 0 (< 4e-6)
-        gauss = [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)]
-        table = np.array(gauss + [0.0], np.float32)
-        if n < 255:  # steps fit a byte: OpenCV rounds (half to even, as np.rint), clips and looks up
+        n, table, counts = _gauss_table(spec.resolution_m, sigma_m)
+        if counts is not None:  # steps fit a byte: OpenCV rounds (half to even, as np.rint), clips, looks up
             q = cv2.min(cv2.convertScaleAbs(d_cells, alpha=DISTANCE_STEPS), n)
-            table = np.concatenate([table, np.zeros(255 - n, np.float32)])
-            counts = np.rint(table * FIELD_UNITS).astype(np.int32)  # the counts of the values, looked up
             return cls(cv2.LUT(q, table), spec, cv2.LUT(q, counts))
         q = np.minimum(np.rint(d_cells * DISTANCE_STEPS), n).astype(np.int32)
         return cls(table[q], spec)
@@ -108,6 +104,27 @@ class LikelihoodField:
         d_dr = gc * (v10 - v00) + fc * (v11 - v01)
         val, gx, gy = (np.where(inside, a, 0.0) for a in (val, d_dc / res, d_dr / res))
         return val, gx, gy
+
+
+@functools.lru_cache(maxsize=16)
+def _gauss_table(resolution_m: float, sigma_m: float) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """``(n, table, counts)``: the field's Gaussian at each 1/:data:`DISTANCE_STEPS` cell, 0 from step ``n``.
+
+    Made once per (resolution, sigma), with Python's ``math.exp``. When the steps fit a byte the
+    table is padded to 256 entries for ``cv2.LUT`` and ``counts`` holds its values in field
+    units; else ``counts`` is None. Read-only, since every field shares them.
+    """
+    step_m = resolution_m / DISTANCE_STEPS
+    n = int(math.ceil(5 * sigma_m / step_m)) + 1  # beyond 5 sigma the field is 0 (< 4e-6)
+    gauss = [math.exp(-((i * step_m) ** 2) / (2 * sigma_m**2)) for i in range(n)]
+    table = np.array(gauss + [0.0], np.float32)
+    counts = None
+    if n < 255:
+        table = np.concatenate([table, np.zeros(255 - n, np.float32)])
+        counts = np.rint(table * FIELD_UNITS).astype(np.int32)
+        counts.flags.writeable = False
+    table.flags.writeable = False
+    return n, table, counts
 
 
 @dataclass(frozen=True)
@@ -225,6 +242,48 @@ def exhaustive_search(
         _pose(prior, float(turns[t]), int(shifts[i]), int(shifts[j]), res),
         float(scores[t, ij]) / (FIELD_UNITS * len(points)),
     )
+
+
+def search_reference(
+    field: LikelihoodField,
+    points: np.ndarray,
+    prior: Pose2,
+    *,
+    xy_window_m: float,
+    turn_window_rad: float,
+    turn_step_rad: float,
+    motion_cost: float = 0.0,
+) -> Match:
+    """One pose at a time: the slow, obvious reference for :func:`exhaustive_search` (and so for
+    :func:`branch_and_bound_search`), and the baseline they are timed against.
+
+    Each pose's points are looked up in the field's counts, those off the field scoring 0; the
+    first best pose in (turn, row, column) order wins.
+    """
+    res = field.spec.resolution_m
+    ox, oy, _ = field.spec.origin
+    k = int(math.floor(xy_window_m / res + 1e-9))
+    turns = _turns(turn_window_rad, turn_step_rad)
+    shift_cost, turn_cost = _motion_costs(motion_cost, len(points), k, len(turns))
+    theta = prior.yaw + turns  # the same trigonometry as the lattice's, so the same cells
+    cos, sin = np.cos(theta), np.sin(theta)
+    h, w = field.counts.shape
+    best = None
+    for t in range(len(turns)):
+        wx = prior.x + cos[t] * points[:, 0] - sin[t] * points[:, 1]
+        wy = prior.y + sin[t] * points[:, 0] + cos[t] * points[:, 1]
+        rows0 = np.floor((wy - oy) / res).astype(np.int64)
+        cols0 = np.floor((wx - ox) / res).astype(np.int64)
+        for di in range(-k, k + 1):
+            for dj in range(-k, k + 1):
+                r, c = rows0 + di, cols0 + dj
+                inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+                score = int(field.counts[r[inside], c[inside]].sum(dtype=np.int64))
+                value = score - (turn_cost[t] + shift_cost[di + k] + shift_cost[dj + k])
+                if best is None or value > best[0]:
+                    best = (value, score, t, di, dj)
+    _, score, t, di, dj = best
+    return Match(_pose(prior, float(turns[t]), di, dj, res), score / (FIELD_UNITS * len(points)))
 
 
 #: The branch and bound's coarsest blocks are at most ``2**TOP_LEVEL`` cells a side (fastest on office scans).

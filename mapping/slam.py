@@ -39,7 +39,7 @@ import numpy as np
 
 from mapping.errors import ConfigError, MapValueError, unknown_name
 from mapping.grid import OCCUPIED_THRESH, GridSpec, OccupancyGrid, Pose2
-from mapping.integrate import integrate_scan_into
+from mapping.integrate import ScanFootprint, add_footprint, scan_footprint
 from mapping.pose_graph import Edge, optimise
 from mapping.scan_match import LikelihoodField, Match, correlative_search, refine
 
@@ -186,6 +186,9 @@ class _Keyframe:
     ranges: np.ndarray
     angles: np.ndarray
     matched: bool
+    #: The scan's footprint and the (pose, grid) it was traced for: a keyframe goes into two or
+    #: three maps at one pose, and is traced once. Dropped once no map will take it at that pose.
+    traced: tuple[Pose2, GridSpec, ScanFootprint | None] | None = dataclasses.field(default=None, repr=False)
 
 
 @dataclass
@@ -274,21 +277,36 @@ class Slam:
             shape = self._maps["all"].shape
             self._spec = GridSpec(shape, res, Pose2(ox - left * res, oy - bottom * res, 0.0))
 
-    def _insert(self, kf: _Keyframe, which: str = "all") -> None:
-        """Integrate a keyframe's scan at its pose into one of the maps."""
+    def _insert(self, k: int, which: str = "all") -> None:
+        """Integrate keyframe ``k``'s scan at its pose into one of the maps."""
+        kf = self.keyframes[k]
         self._ensure_covers(kf.pose)
+        if kf.traced is None or kf.traced[:2] != (kf.pose, self._spec):
+            c = self.config
+            keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
+            footprint = scan_footprint(
+                self._spec,
+                np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
+                kf.angles[keep],
+                kf.pose,
+                range_min_m=c.range_min_m,
+                range_max_m=c.range_max_m,
+                free_limit_m=c.free_limit_m,
+            )
+            if k >= self._traced_from():
+                kf.traced = (kf.pose, self._spec, footprint)
+        else:
+            footprint = kf.traced[2]
+        add_footprint(self._maps[which], footprint)
+
+    def _traced_from(self) -> int:
+        """The first keyframe whose footprint is kept.
+
+        The local map holds the last two submaps, and the old map takes a keyframe up to a gap
+        and a submap after it came; an older keyframe is only traced again at a new pose.
+        """
         c = self.config
-        keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
-        integrate_scan_into(
-            self._maps[which],
-            self._spec,
-            np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
-            kf.angles[keep],
-            kf.pose,
-            range_min_m=c.range_min_m,
-            range_max_m=c.range_max_m,
-            free_limit_m=c.free_limit_m,
-        )
+        return len(self.keyframes) - (c.loop_min_gap_keyframes + 2 * c.submap_keyframes)
 
     def _render(self) -> None:
         """The maps again from their keyframes at their current poses (after the graph moved them).
@@ -299,11 +317,11 @@ class Slam:
         """
         for m in self._maps.values():
             m[:] = 0.0
-        for kf in self.keyframes[: self._old_upto]:
-            self._insert(kf, "old")  # may grow both maps, as inserting into both would
+        for k in range(self._old_upto):
+            self._insert(k, "old")  # may grow both maps, as inserting into both would
         self._maps["all"][:] = self._maps["old"]
-        for kf in self.keyframes[self._old_upto :]:
-            self._insert(kf)
+        for k in range(self._old_upto, len(self.keyframes)):
+            self._insert(k)
         if self.config.local_map:
             self._render_local()
 
@@ -311,8 +329,8 @@ class Slam:
         """The local map from its keyframes: the last finished submap's and the current one's."""
         n, size = len(self.keyframes), self.config.submap_keyframes
         self._maps["local"][:] = 0.0
-        for kf in self.keyframes[max(0, (n // size - 1) * size) :]:
-            self._insert(kf, "local")
+        for k in range(max(0, (n // size - 1) * size), n):
+            self._insert(k, "local")
 
     def _points(self, kf: _Keyframe) -> np.ndarray:
         """The scan's hits as ``(N, 2)`` points in the robot frame, thinned evenly to ``max_points``."""
@@ -394,12 +412,15 @@ class Slam:
     def _append_keyframe(self, kf: _Keyframe) -> None:
         """Add a keyframe and insert its scan into the map and, with ``local_map``, the local map."""
         self.keyframes.append(kf)
-        self._insert(kf)
+        k = len(self.keyframes) - 1
+        self._insert(k)
         if self.config.local_map:  # a finished submap starts the local map afresh; else the scan joins it
             if len(self.keyframes) % self.config.submap_keyframes == 0:
                 self._render_local()
             else:
-                self._insert(kf, "local")
+                self._insert(k, "local")
+        if (stale := self._traced_from() - 1) >= 0:
+            self.keyframes[stale].traced = None
 
     # -- the back end ------------------------------------------------------------------
     def _add_keyframe(self, kf: _Keyframe, points: np.ndarray) -> None:
@@ -441,7 +462,7 @@ class Slam:
         newest_old = k - c.loop_min_gap_keyframes
         newest_old -= newest_old % c.submap_keyframes
         for n in range(self._old_upto, newest_old):
-            self._insert(self.keyframes[n], "old")
+            self._insert(n, "old")
         self._old_upto = max(newest_old, self._old_upto)
         if self._old_upto == 0:
             return None

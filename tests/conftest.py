@@ -8,6 +8,14 @@ from pathlib import Path
 
 import pytest
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Under -n there are as many workers as cores: a torch or OpenCV thread pool inside each one
+    # would only fight the others for the cores (the benchmark's trials run so too).
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import cv2
+
+    cv2.setNumThreads(1)
+
 REPO = Path(__file__).resolve().parents[1]
 REAL_MAPS = Path(os.environ.get("GRIDMERGE_REAL_MAPS", REPO.parent / "shared" / "real_maps"))
 

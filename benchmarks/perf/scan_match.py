@@ -1,12 +1,15 @@
-"""Correlative scan matching: branch and bound against the exhaustive search of the same window.
+"""Correlative scan matching against the brute force: every pose of the window scored one by one.
 
 ``python -m benchmarks.perf.scan_match --json``. A scan of the office world
 (360 beams, cast with the raster laser from a start pose, thinned to 120 points as
 the SLAM does) is searched for about a prior 0.25 m and 6° off, in the windows of
 :class:`mapping.slam.SlamConfig`'s defaults (the front end's and the loop closure's), on the
-likelihood field of the map made from that scan. Both searches must return the same pose.
-Each window also reports which of the two :func:`mapping.scan_match.correlative_search`
-uses there (the exhaustive one in small windows) and its time.
+likelihood field of the map made from that scan. Per window, three searches are timed, and all
+must return the same pose as the brute force (:func:`mapping.scan_match.search_reference`):
+the vectorised exhaustive search, branch and bound, and the one of those two that
+:func:`mapping.scan_match.correlative_search` uses there. ``ratio`` is the brute force's time
+over the used search's, in the window where it is lowest; ``bnb_ratio`` is the exhaustive
+search's over branch and bound's, which shows where pruning pays.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from mapping.scan_match import (
     chosen_search,
     correlative_search,
     exhaustive_search,
+    search_reference,
     window_poses,
 )
 from mapping.slam import SlamConfig
@@ -60,29 +64,37 @@ def main() -> None:
     }
     rows = {}
     for name, w in windows.items():
-        searches = {"ref": exhaustive_search, "fast": branch_and_bound_search, "used": correlative_search}
+        searches = {
+            "exhaustive": exhaustive_search,
+            "bnb": branch_and_bound_search,
+            "used": correlative_search,
+        }
+        brute = search_reference(field, points, prior, **w)
         found = {key: search(field, points, prior, **w) for key, search in searches.items()}
-        assert found["fast"] == found["ref"] == found["used"], (name, found)
-        t_ref, t_fast, t_used = (
-            best_time_s(lambda s=s, w=w: s(field, points, prior, **w), repeat=args.repeat)
-            for s in searches.values()
-        )
+        assert all(m == brute for m in found.values()), (name, brute, found)
+        t_brute = best_time_s(lambda w=w: search_reference(field, points, prior, **w), repeat=1)
+        t = {
+            key: best_time_s(lambda s=s, w=w: s(field, points, prior, **w), repeat=args.repeat)
+            for key, s in searches.items()
+        }
         window = (w["xy_window_m"], w["turn_window_rad"], w["turn_step_rad"])
-        poses = window_poses(spec.resolution_m, *window)
         rows[name] = {
-            "poses": poses,
-            "baseline_s": t_ref,
-            "fast_s": t_fast,
-            "ratio": t_ref / t_fast,
-            "same_pose": True,
+            "poses": window_poses(spec.resolution_m, *window),
+            "brute_force_s": t_brute,
+            "exhaustive_s": t["exhaustive"],
+            "bnb_s": t["bnb"],
             "used": chosen_search(spec.resolution_m, len(points), *window).__name__,
-            "used_s": t_used,
+            "used_s": t["used"],
+            "ratio": t_brute / t["used"],
+            "bnb_ratio": t["exhaustive"] / t["bnb"],
+            "same_pose": True,
         }
     report(
         {
             "benchmark": "scan_match",
             "points": len(points),
-            "baseline": "exhaustive_search (every pose of the window); fast: branch_and_bound_search",
+            "baseline": "search_reference (every pose scored one by one, timed once); "
+            "fast: the search correlative_search uses in the window",
             "windows": rows,
             "ratio": min(r["ratio"] for r in rows.values()),
             "target_ratio": 10,

@@ -26,6 +26,7 @@ from mapping.scan_match import (
     correlative_search,
     exhaustive_search,
     refine,
+    search_reference,
 )
 from mapping.slam import Slam, SlamConfig
 from sim import LaserConfig, build_space, cast_reference, make_world, sample_starts
@@ -61,14 +62,16 @@ def test_branch_and_bound_finds_the_reference_best_pose(seed):
                 turn_step_rad=math.radians(1),
                 motion_cost=cost,
             )
-            ref = exhaustive_search(field, points, prior, **kw)
+            ref = search_reference(field, points, prior, **kw)
+            whole = exhaustive_search(field, points, prior, **kw)
+            assert whole.pose == ref.pose and whole.score == ref.score
             fast = branch_and_bound_search(field, points, prior, **kw)
             assert fast.pose == ref.pose and fast.score == ref.score
             chosen = correlative_search(field, points, prior, **kw)
             assert chosen.pose == ref.pose and chosen.score == ref.score
 
 
-@pytest.mark.parametrize("search", [exhaustive_search, branch_and_bound_search])
+@pytest.mark.parametrize("search", [exhaustive_search, branch_and_bound_search, search_reference])
 def test_a_search_near_the_fields_edge_matches_the_same_search_with_room_around(search):
     """Scans that a shift could take off the field are searched on zero-padded counts, the others on
     the counts as they are: the field embedded in a wide margin of zeros gives the same matches."""

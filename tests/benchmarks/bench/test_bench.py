@@ -134,6 +134,7 @@ def test_another_configuration_is_refused(baseline, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 def test_ray_executor_gives_the_local_table(baseline, tmp_path, capsys):
     pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
     code, out, err = bench(

@@ -85,6 +85,7 @@ def test_executor_errors():
         list(run_all(_square, [1], workers=0))
 
 
+@pytest.mark.xdist_group("ray")
 def test_ray_executor_agrees_with_local():
     pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
     # A stdlib function: Ray workers cannot import pytest's test modules.

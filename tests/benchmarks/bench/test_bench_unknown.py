@@ -13,6 +13,10 @@ from tests.benchmarks.bench.test_bench import bench, table
 
 ARGS = ("--scenario", "unknown-poses-v2", "--no-rrd")  # the one in quick
 
+# Under -n, the whole module goes with the other Ray tests to one worker: its Ray test compares with
+# the module's fixture, which would otherwise be simulated again on a second worker.
+pytestmark = pytest.mark.xdist_group("ray")
+
 
 @pytest.fixture(scope="module")
 def two_workers(tmp_path_factory) -> Path:

@@ -51,6 +51,7 @@ def busy_workers() -> list[psutil.Process]:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 def test_a_worker_killed_mid_sweep_is_retried_and_the_table_is_unchanged(tmp_path):
     cfg = BenchConfig(preset="smoke")
     # The reference: uninterrupted, on local workers (ray and local give the same bytes, test_bench.py).

@@ -84,7 +84,7 @@ def test_synthetic_dataset_manifest_and_shards(synthetic):
     assert len(manifest_sha256(out)) == 64
 
 
-@pytest.mark.parametrize("executor", ["local", "ray"])
+@pytest.mark.parametrize("executor", ["local", pytest.param("ray", marks=pytest.mark.xdist_group("ray"))])
 def test_generation_is_deterministic_whatever_the_executor(tmp_path, synthetic, executor):
     if executor == "ray":
         pytest.importorskip("ray", reason="the 'cluster' extra is not installed")
