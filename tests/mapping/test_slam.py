@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -254,6 +255,51 @@ def test_a_local_map_holds_the_last_finished_submap_and_the_current_one(office_s
     # Late in the turn the first scans' walls have left the local map, though not the whole map.
     local_known, all_known = slam._maps["local"] != 0, slam._maps["all"] != 0
     assert np.all(all_known[local_known]) and all_known.sum() > 1.3 * local_known.sum()
+
+
+def _render_from_scratch(slam: Slam, keyframes: list) -> np.ndarray:
+    """A map of ``keyframes`` integrated one by one at their current poses, traced anew."""
+    c = slam.config
+    m = np.zeros(slam.spec.shape, np.float32)
+    for kf in keyframes:
+        keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
+        integrate_scan_into(
+            m,
+            slam.spec,
+            np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
+            kf.angles[keep],
+            kf.pose,
+            range_min_m=c.range_min_m,
+            range_max_m=c.range_max_m,
+            free_limit_m=c.free_limit_m,
+        )
+    return m
+
+
+def test_after_the_graph_moves_every_map_is_its_keyframes_traced_anew(monkeypatch):
+    """A keyframe keeps its traced footprint for the next map that takes it at the same pose: after
+    each re-render, the whole, old and local maps must equal renders that trace every scan afresh."""
+    from sim import SimConfig, run_simulation
+
+    checked = []
+    render = Slam._render
+
+    def checked_render(slam: Slam) -> None:
+        render(slam)
+        n, size = len(slam.keyframes), slam.config.submap_keyframes
+        for which, kfs in [
+            ("all", slam.keyframes),
+            ("old", slam.keyframes[: slam._old_upto]),
+            ("local", slam.keyframes[max(0, (n // size - 1) * size) :]),
+        ]:
+            assert np.array_equal(slam._maps[which], _render_from_scratch(slam, kfs)), (which, n)
+        checked.append(n)
+
+    monkeypatch.setattr(Slam, "_render", checked_render)
+    cfg = SimConfig(world="office-v0", robot_count=1, noise_levels=0.3, seed=1, duration_s=90.0)
+    run = run_simulation(dataclasses.replace(cfg, mapper="graph-v2"))
+    assert run.robots[0].mapping["loop_closures"] > 0
+    assert len(checked) >= 3  # measured 2026-12-17: 8 re-renders on this run
 
 
 def test_config_is_checked():
