@@ -226,37 +226,6 @@ def test_the_front_end_takes_rep117_ranges_and_refuses_bad_input():
         slam.add_scan(1.0, ranges, np.array([0, 1, np.inf, 2, 3.0]), Pose2(0.0, 0.0, 0.0))
 
 
-def test_a_local_map_holds_the_last_finished_submap_and_the_current_one(office_scans):
-    """With ``local_map`` the front end matches against Cartographer's local map, not the whole map."""
-    start, _, _, _ = office_scans
-    laser = LaserConfig(beams=120, fov_rad=math.radians(120), range_max_m=8.0)
-    space, angles = build_space(make_world("office-v0", 0)), laser.angles()
-    cfg = SlamConfig(range_max_m=8.0, local_map=True, submap_keyframes=3, loop_closure=False)
-    slam = Slam(cfg)
-    for k in range(11):  # turning on the spot, 30 degrees a scan: every scan is a keyframe
-        pose = Pose2(start.x, start.y, start.yaw + math.radians(30 * k))
-        ranges = cast_reference(space, pose, angles, laser)
-        slam.add_scan(float(k), ranges, angles, start.inverse().compose(pose))
-        n = len(slam.keyframes)
-        assert n == k + 1
-        expected = np.zeros(slam.spec.shape, np.float32)
-        for kf in slam.keyframes[max(0, (n // 3 - 1) * 3) :]:
-            integrate_scan_into(
-                expected,
-                slam.spec,
-                np.where(np.isinf(kf.ranges), cfg.range_max_m, kf.ranges),
-                kf.angles,
-                kf.pose,
-                range_min_m=cfg.range_min_m,
-                range_max_m=cfg.range_max_m,
-                free_limit_m=cfg.free_limit_m,
-            )
-        assert np.array_equal(slam._maps["local"], expected), n
-    # Late in the turn the first scans' walls have left the local map, though not the whole map.
-    local_known, all_known = slam._maps["local"] != 0, slam._maps["all"] != 0
-    assert np.all(all_known[local_known]) and all_known.sum() > 1.3 * local_known.sum()
-
-
 def _render_from_scratch(slam: Slam, keyframes: list) -> np.ndarray:
     """A map of ``keyframes`` integrated one by one at their current poses, traced anew."""
     c = slam.config
@@ -274,6 +243,26 @@ def _render_from_scratch(slam: Slam, keyframes: list) -> np.ndarray:
             free_limit_m=c.free_limit_m,
         )
     return m
+
+
+def test_a_local_map_holds_the_last_finished_submap_and_the_current_one(office_scans):
+    """With ``local_map`` the front end matches against Cartographer's local map, not the whole map."""
+    start, _, _, _ = office_scans
+    laser = LaserConfig(beams=120, fov_rad=math.radians(120), range_max_m=8.0)
+    space, angles = build_space(make_world("office-v0", 0)), laser.angles()
+    cfg = SlamConfig(range_max_m=8.0, local_map=True, submap_keyframes=3, loop_closure=False)
+    slam = Slam(cfg)
+    for k in range(11):  # turning on the spot, 30 degrees a scan: every scan is a keyframe
+        pose = Pose2(start.x, start.y, start.yaw + math.radians(30 * k))
+        ranges = cast_reference(space, pose, angles, laser)
+        slam.add_scan(float(k), ranges, angles, start.inverse().compose(pose))
+        n = len(slam.keyframes)
+        assert n == k + 1
+        expected = _render_from_scratch(slam, slam.keyframes[max(0, (n // 3 - 1) * 3) :])
+        assert np.array_equal(slam._maps["local"], expected), n
+    # Late in the turn the first scans' walls have left the local map, though not the whole map.
+    local_known, all_known = slam._maps["local"] != 0, slam._maps["all"] != 0
+    assert np.all(all_known[local_known]) and all_known.sum() > 1.3 * local_known.sum()
 
 
 def test_after_the_graph_moves_every_map_is_its_keyframes_traced_anew(monkeypatch):
