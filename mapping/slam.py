@@ -303,9 +303,12 @@ class Slam:
         """The first keyframe whose footprint is kept.
 
         The local map holds the last two submaps, and the old map takes a keyframe up to a gap
-        and a submap after it came; an older keyframe is only traced again at a new pose.
+        and a submap after it came; an older keyframe is only traced again at a new pose. With
+        neither map, no keyframe goes into a second one, so none is kept.
         """
         c = self.config
+        if not (c.local_map or c.loop_closure):
+            return len(self.keyframes)
         return len(self.keyframes) - (c.loop_min_gap_keyframes + 2 * c.submap_keyframes)
 
     def _render(self) -> None:
