@@ -7,14 +7,32 @@ the real-time factor is simulated seconds over wall seconds (best of
 glass) side by side; every world and mapper is timed in the same run.
 ``ratio`` is the 2-robot real-time factor of the last world and mapper,
 ``vs_odometry`` each mapper's factor over ``odometry-v0``'s in the same world.
+
+``--scale`` times the scale case instead: 8 robots for 300 s in willow_garage
+(about 100 x 100 m, from ``../shared/real_maps`` or ``$GRIDMERGE_REAL_MAPS``) at
+level 0.2, seed 1000060, as ``gridmerge simulate --world …/willow_garage.yaml
+--robots 8 --noise 0.2 --seed 1000060 --duration 300`` runs it, once per mapper
+(default ``odometry-v0`` and ``graph-v2``; use ``--repeat 1``: a run takes about a minute).
+``ratio`` is then the last mapper's real-time factor, against the target of 10.
 """
 
 from __future__ import annotations
 
+import os
+import resource
+import sys
 import time
+import warnings
+from pathlib import Path
 
-from benchmarks.perf.common import parser, report
+from benchmarks.perf.common import best_time_s, parser, report
+from mapping import MapWarning
 from sim import LaserConfig, SimConfig, run_simulation
+
+REAL_MAPS = Path(
+    os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[3] / "shared" / "real_maps")
+)
+SCALE_WORLD = REAL_MAPS / "willow_garage" / "willow_garage.yaml"
 
 
 def main() -> None:
@@ -25,7 +43,11 @@ def main() -> None:
         "--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v1 graph-v2)"
     )
     p.add_argument("--world", action="append", help="world ids (repeatable; default office-v0 office-v1)")
+    p.add_argument("--scale", action="store_true", help="time the 8-robot willow_garage case instead")
     args = p.parse_args()
+    if args.scale:
+        _scale(args.mapper or ["odometry-v0", "graph-v2"], args)
+        return
     laser = LaserConfig(beams=360, rate_hz=10.0)
     mappers = args.mapper or ["odometry-v0", "graph-v1", "graph-v2"]
     worlds = args.world or ["office-v0", "office-v1"]
@@ -40,6 +62,38 @@ def main() -> None:
             "worlds": table,
             "ratio": first["real_time_factor"],
             "target_ratio": 30,
+        },
+        as_json=args.json,
+    )
+
+
+def _scale(mappers: list[str], args) -> None:
+    if not SCALE_WORLD.is_file():
+        print(f"{SCALE_WORLD}: not found (the scale case reads ../shared/real_maps)", file=sys.stderr)
+        sys.exit(2)
+    rows = {}
+    for mapper in mappers:
+        cfg = SimConfig(
+            world=SCALE_WORLD, robot_count=8, noise_levels=0.2, seed=1000060, duration_s=300.0, mapper=mapper
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MapWarning)  # the map's grey 205, read as unknown
+            wall = best_time_s(lambda cfg=cfg: run_simulation(cfg), repeat=args.repeat)
+        rows[mapper] = {"wall_s": wall, "real_time_factor": cfg.duration_s / wall}
+    if "odometry-v0" in rows:
+        for row in rows.values():
+            row["vs_odometry"] = row["real_time_factor"] / rows["odometry-v0"]["real_time_factor"]
+    report(
+        {
+            "benchmark": "sim-scale",
+            "world": str(SCALE_WORLD),
+            "robots": 8,
+            "duration_s": 300.0,
+            "baseline": "real time",
+            "mappers": rows,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "ratio": rows[mappers[-1]]["real_time_factor"],
+            "target_ratio": 10,
         },
         as_json=args.json,
     )
