@@ -19,7 +19,10 @@ import pytest
 _RUN = """
 import hashlib, json, sys
 import cv2, numpy as np
-from numpy._core._multiarray_umath import __cpu_features__
+try:
+    from numpy._core._multiarray_umath import __cpu_features__
+except ImportError:  # numpy 1
+    from numpy.core._multiarray_umath import __cpu_features__
 from sim import SimConfig, run_simulation
 
 world, mapper = sys.argv[1], sys.argv[2]
@@ -57,7 +60,7 @@ def _run(world: str, mapper: str, **switches: str) -> dict:
 
 
 def test_odometry_mapping_does_not_depend_on_the_blas_kernels():
-    """``odometry-v0`` (every ``-v0`` scenario) does no linear algebra: other BLAS kernels, the same bits."""
+    """``odometry-v0`` maps without linear algebra: other BLAS kernels, the same bits."""
     here = _run("office-v1", "odometry-v0")
     other = _run("office-v1", "odometry-v0", OPENBLAS_CORETYPE="Prescott")
     if other["blas"] == here["blas"]:
@@ -69,14 +72,14 @@ def test_slam_does_not_depend_on_numpy_or_opencv_vector_paths():
     """The SLAM's search scores are whole numbers and its field a table: other numpy and OpenCV
     loops, the same bytes, closures included (the BLAS is another matter: see the module doc)."""
     here = _run("office-v0", "graph-v2")
+    if not (here["numpy_avx2_loops"] and here["opencv_avx"]):  # numpy 2's X86_V3 group: AVX2 and FMA3
+        pytest.skip("no numpy X86_V3 loops or OpenCV AVX loops here to switch off")
     other = _run(
         "office-v0",
         "graph-v2",
         NPY_DISABLE_CPU_FEATURES="X86_V3",
         OPENCV_CPU_DISABLE="AVX2,AVX,FP16,SSE4.2,SSE4.1",
     )
-    if not (here["numpy_avx2_loops"] and here["opencv_avx"]):
-        pytest.skip("this CPU has no AVX2 loops to switch off")
     assert not other["numpy_avx2_loops"] and not other["opencv_avx"], "the switches did not take"
     assert sum(here["closures"]) > 0, "a run without loop closures would not test the pose graph's inputs"
     assert other["run"] == here["run"]
