@@ -106,9 +106,9 @@ def test_scan_matching_earns_its_keep_and_closures_do_not_break_the_map(version,
     # it of version 2): measured 2026-12-17 (AMD EPYC, AVX2), graph-v1 against scan-match-v1 is
     # better in position on 3 seeds of 5 and in heading on 2 (seeds 0-11: 4 and 5 better, 4 and
     # 3 worse, 4 tied where no closure moved the end); on 2026-12-16, on another machine, 4 and 3
-    # (scan matching's figures are the same there and here, the graph's are not; the refinement
-    # and the pose graph go through OpenBLAS, whose kernels depend on the CPU: docs/sim.md,
-    # "Across machines"). Scan-to-map matching against the whole map already pulls a revisit back when its
+    # (scan matching's figures are the same there and here, the graph's are not: the pose graph's
+    # solve goes through OpenBLAS, whose kernels depend on the CPU; docs/sim.md, "Across
+    # machines"). Scan-to-map matching against the whole map already pulls a revisit back when its
     # drift is within the search window. What every version must do is not break the map.
     assert all(pos < bound_m and yaw < math.radians(bound_deg) for pos, yaw in errs[graph])
 
