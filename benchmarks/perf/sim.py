@@ -18,6 +18,7 @@ level 0.2, seed 1000060, as ``gridmerge simulate --world …/willow_garage.yaml
 
 from __future__ import annotations
 
+import argparse
 import os
 import resource
 import sys
@@ -67,7 +68,8 @@ def main() -> None:
     )
 
 
-def _scale(mappers: list[str], args) -> None:
+def _scale(mappers: list[str], args: argparse.Namespace) -> None:
+    """The scale case per mapper, best of ``--repeat``: the issue's own command, so its figure is this one."""
     if not SCALE_WORLD.is_file():
         print(f"{SCALE_WORLD}: not found (the scale case reads ../shared/real_maps)", file=sys.stderr)
         sys.exit(2)
