@@ -30,8 +30,8 @@ from benchmarks.perf.common import best_time_s, parser, report
 from mapping import MapWarning
 from sim import LaserConfig, SimConfig, run_simulation
 
-REAL_MAPS = Path(
-    os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[3] / "shared" / "real_maps")
+REAL_MAPS = Path(  # ../shared/real_maps beside the repository, as the tests read it
+    os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[2].parent / "shared" / "real_maps")
 )
 SCALE_WORLD = REAL_MAPS / "willow_garage" / "willow_garage.yaml"
 
