@@ -190,6 +190,12 @@ class _Keyframe:
     #: three maps at one pose, and is traced once. Dropped once no map will take it at that pose.
     traced: tuple[Pose2, GridSpec, ScanFootprint | None] | None = dataclasses.field(default=None, repr=False)
 
+    def beams_to_insert(self, range_max_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(ranges, angles)`` as integration takes them (REP 117): no reading (NaN) and too close
+        (``-inf``) dropped, no return (``+inf``) at ``range_max_m``, which clears free space."""
+        keep = ~np.isnan(self.ranges) & (self.ranges != -np.inf)
+        return np.where(np.isinf(self.ranges[keep]), range_max_m, self.ranges[keep]), self.angles[keep]
+
 
 @dataclass
 class _ScanRecord:
@@ -283,11 +289,9 @@ class Slam:
         self._ensure_covers(kf.pose)
         if kf.traced is None or kf.traced[:2] != (kf.pose, self._spec):
             c = self.config
-            keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
             footprint = scan_footprint(
                 self._spec,
-                np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
-                kf.angles[keep],
+                *kf.beams_to_insert(c.range_max_m),
                 kf.pose,
                 range_min_m=c.range_min_m,
                 range_max_m=c.range_max_m,

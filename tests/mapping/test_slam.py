@@ -231,12 +231,10 @@ def _render_from_scratch(slam: Slam, keyframes: list) -> np.ndarray:
     c = slam.config
     m = np.zeros(slam.spec.shape, np.float32)
     for kf in keyframes:
-        keep = ~np.isnan(kf.ranges) & (kf.ranges != -np.inf)
         integrate_scan_into(
             m,
             slam.spec,
-            np.where(np.isinf(kf.ranges[keep]), c.range_max_m, kf.ranges[keep]),
-            kf.angles[keep],
+            *kf.beams_to_insert(c.range_max_m),
             kf.pose,
             range_min_m=c.range_min_m,
             range_max_m=c.range_max_m,
