@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.errors import ConfigError, MapValueError, unknown_name
-from mapping.grid import OCCUPIED_THRESH, GridSpec, OccupancyGrid, Pose2
+from mapping.geometry import warp_values
+from mapping.grid import LOGODDS_LIMIT, OCCUPIED_THRESH, GridSpec, OccupancyGrid, Pose2
 from mapping.integrate import ScanFootprint, add_footprint, scan_footprint
 from mapping.pose_graph import Edge, optimise
 from mapping.scan_match import LikelihoodField, Match, correlative_search, refine
@@ -77,6 +78,10 @@ class SlamConfig:
     #: Match against the last finished submap and the current one (Cartographer's local SLAM), not
     #: the whole map (Hector's): a revisit is then left to loop closure instead of the front end.
     local_map: bool = False
+    #: After an optimisation, place each finished submap by the rigid motion of its keyframes
+    #: (Cartographer's submaps) instead of tracing every keyframe anew: a render then costs a
+    #: warp per submap, not a trace per keyframe, and submaps stay rigid inside.
+    submap_render: bool = False
     # back end
     loop_closure: bool = True
     submap_keyframes: int = 20
@@ -197,6 +202,47 @@ class _Keyframe:
         return np.where(np.isinf(self.ranges[keep]), range_max_m, self.ranges[keep]), self.angles[keep]
 
 
+@dataclass(eq=False)
+class _Submap:
+    """A submap's scans summed on the map's cell lattice as they were traced, and the poses traced at.
+
+    ``origin_xy`` is the map-frame corner of cell (0, 0); the map frame is the one of the
+    moment of tracing, so after an optimisation :meth:`Slam._submap_motion` says where it went.
+    """
+
+    origin_xy: tuple[float, float]
+    logodds: np.ndarray
+    poses: list[Pose2]
+
+    def spec(self, resolution_m: float) -> GridSpec:
+        return GridSpec(self.logodds.shape, resolution_m, Pose2(*self.origin_xy, 0.0))
+
+    def add(self, footprint: ScanFootprint, spec: GridSpec, margin_cells: int) -> None:
+        """Add a footprint traced on ``spec`` (whose lattice this submap shares), growing to hold it."""
+        res = spec.resolution_m
+        rows, cols = footprint.slices
+        if self.logodds.size == 0:  # the first scan: a window around it, with room to grow
+            fh, fw = footprint.free.shape
+            x0 = spec.origin.x + (cols.start - margin_cells) * res
+            y0 = spec.origin.y + (rows.start - margin_cells) * res
+            self.origin_xy = (x0, y0)
+            self.logodds = np.zeros((fh + 2 * margin_cells, fw + 2 * margin_cells), np.float32)
+        # the footprint's window in this submap's cells (both lattices are the map's)
+        r0 = rows.start + round((spec.origin.y - self.origin_xy[1]) / res)
+        c0 = cols.start + round((spec.origin.x - self.origin_xy[0]) / res)
+        r1, c1 = r0 + footprint.free.shape[0], c0 + footprint.free.shape[1]
+        h, w = self.logodds.shape
+        below = -r0 + margin_cells if r0 < 0 else 0
+        left = -c0 + margin_cells if c0 < 0 else 0
+        above = r1 - h + margin_cells if r1 > h else 0
+        right = c1 - w + margin_cells if c1 > w else 0
+        if below or left or above or right:
+            self.logodds = np.pad(self.logodds, ((below, above), (left, right)))
+            self.origin_xy = (self.origin_xy[0] - left * res, self.origin_xy[1] - below * res)
+            r0, r1, c0, c1 = r0 + below, r1 + below, c0 + left, c1 + left
+        add_footprint(self.logodds, ScanFootprint(np.s_[r0:r1, c0:c1], footprint.free, footprint.hits))
+
+
 @dataclass
 class _ScanRecord:
     """A scan's pose, as its keyframe's pose composed with the offset the front end estimated."""
@@ -241,6 +287,7 @@ class Slam:
         # "all" keyframes; "old" submaps, for loop closure; "local" ones, for ``config.local_map``
         self._maps: dict[str, np.ndarray] = {}
         self._old_upto = 0  # keyframes [0, _old_upto) are in the old map
+        self._submaps: list[_Submap] = []  # with ``config.submap_render``
 
     # -- the maps ----------------------------------------------------------------------
     @property
@@ -283,8 +330,8 @@ class Slam:
             shape = self._maps["all"].shape
             self._spec = GridSpec(shape, res, Pose2(ox - left * res, oy - bottom * res, 0.0))
 
-    def _insert(self, k: int, which: str = "all") -> None:
-        """Integrate keyframe ``k``'s scan at its pose into one of the maps."""
+    def _insert(self, k: int, which: str = "all") -> ScanFootprint | None:
+        """Integrate keyframe ``k``'s scan at its pose into one of the maps; returns its footprint."""
         kf = self.keyframes[k]
         self._ensure_covers(kf.pose)
         if kf.traced is None or kf.traced[:2] != (kf.pose, self._spec):
@@ -302,6 +349,7 @@ class Slam:
         else:
             footprint = kf.traced[2]
         add_footprint(self._maps[which], footprint)
+        return footprint
 
     def _traced_from(self) -> int:
         """The first keyframe whose footprint is kept.
@@ -322,6 +370,9 @@ class Slam:
         integration is cellwise, so the whole map starts as a copy of the old one:
         the same additions in the same order, at half the cost.
         """
+        if self.config.submap_render:
+            self._render_submaps()
+            return
         for m in self._maps.values():
             m[:] = 0.0
         for k in range(self._old_upto):
@@ -331,6 +382,77 @@ class Slam:
             self._insert(k)
         if self.config.local_map:
             self._render_local()
+
+    def _render_submaps(self) -> None:
+        """The maps again with every finished submap placed by its keyframes' motion.
+
+        The growing submap is traced anew at its keyframes' poses, and so is the local
+        map, which the front end matches against.
+        """
+        size = self.config.submap_keyframes
+        for kf in self.keyframes:
+            self._ensure_covers(kf.pose)
+        for m in self._maps.values():
+            m[:] = 0.0
+        old, done = self._old_upto // size, len(self.keyframes) // size
+        for s in range(old):
+            self._place(s, "old")
+        self._maps["all"][:] = self._maps["old"]
+        for s in range(old, done):
+            self._place(s, "all")
+        if done < len(self._submaps):
+            growing = self._submaps[done]
+            growing.logodds[:] = 0.0
+            growing.poses.clear()
+            for k in range(done * size, len(self.keyframes)):
+                self._add_to_submap(k, self._insert(k))
+        if self.config.local_map:
+            self._render_local()
+
+    def _add_to_submap(self, k: int, footprint: ScanFootprint | None) -> None:
+        """Keyframe ``k``'s scan, traced at its pose, into its submap (started by its first keyframe)."""
+        s = k // self.config.submap_keyframes
+        if s == len(self._submaps):
+            self._submaps.append(_Submap((0.0, 0.0), np.zeros((0, 0), np.float32), []))
+        sub = self._submaps[s]
+        sub.poses.append(self.keyframes[k].pose)
+        if footprint is not None:
+            sub.add(footprint, self._spec, margin_cells=round(_SUBMAP_GROWTH_M / self.config.resolution_m))
+
+    def _submap_motion(self, s: int) -> Pose2:
+        """Where submap ``s`` went since it was traced: the rigid motion that best carries the poses
+        its keyframes were traced at onto their poses now (least squares, heading by circular mean)."""
+        sub = self._submaps[s]
+        before = np.array([tuple(p) for p in sub.poses])
+        first = s * self.config.submap_keyframes
+        now = np.array([tuple(kf.pose) for kf in self.keyframes[first : first + len(before)]])
+        turn = now[:, 2] - before[:, 2]
+        yaw = math.atan2(float(np.sin(turn).mean()), float(np.cos(turn).mean()))
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        bx, by = before[:, :2].mean(axis=0)
+        nx, ny = now[:, :2].mean(axis=0)
+        return Pose2(float(nx - (cy * bx - sy * by)), float(ny - (sy * bx + cy * by)), yaw)
+
+    def _place(self, s: int, which: str) -> None:
+        """Add submap ``s``, moved by :meth:`_submap_motion`, into one of the maps (clamped as a scan is)."""
+        sub, spec = self._submaps[s], self._spec
+        if sub.logodds.size == 0:
+            return
+        motion, res = self._submap_motion(s), spec.resolution_m
+        h, w = sub.logodds.shape
+        corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], np.float64) * res + sub.origin_xy
+        cy, sy = math.cos(motion.yaw), math.sin(motion.yaw)
+        moved = corners @ np.array([[cy, sy], [-sy, cy]]) + motion[:2]
+        lo = np.floor(spec.world_to_cell(moved.min(axis=0))).astype(int)
+        hi = np.ceil(spec.world_to_cell(moved.max(axis=0))).astype(int)
+        (r0, c0), (r1, c1) = np.maximum(lo, 0), np.minimum(hi, spec.shape)
+        if r0 >= r1 or c0 >= c1:
+            return
+        ox, oy, _ = spec.origin
+        window = GridSpec((int(r1 - r0), int(c1 - c0)), res, Pose2(ox + c0 * res, oy + r0 * res, 0.0))
+        roi = self._maps[which][r0:r1, c0:c1]
+        roi += warp_values(sub.logodds, sub.spec(res), window, motion)
+        np.clip(roi, -LOGODDS_LIMIT, LOGODDS_LIMIT, out=roi)
 
     def _render_local(self) -> None:
         """The local map from its keyframes: the last finished submap's and the current one's."""
@@ -420,7 +542,9 @@ class Slam:
         """Add a keyframe and insert its scan into the map and, with ``local_map``, the local map."""
         self.keyframes.append(kf)
         k = len(self.keyframes) - 1
-        self._insert(k)
+        footprint = self._insert(k)
+        if self.config.submap_render:
+            self._add_to_submap(k, footprint)
         if self.config.local_map:  # a finished submap starts the local map afresh; else the scan joins it
             if len(self.keyframes) % self.config.submap_keyframes == 0:
                 self._render_local()
@@ -468,8 +592,12 @@ class Slam:
         c = self.config
         newest_old = k - c.loop_min_gap_keyframes
         newest_old -= newest_old % c.submap_keyframes
-        for n in range(self._old_upto, newest_old):
-            self._insert(n, "old")
+        if c.submap_render:
+            for s in range(self._old_upto // c.submap_keyframes, newest_old // c.submap_keyframes):
+                self._place(s, "old")
+        else:
+            for n in range(self._old_upto, newest_old):
+                self._insert(n, "old")
         self._old_upto = max(newest_old, self._old_upto)
         if self._old_upto == 0:
             return None
@@ -506,6 +634,9 @@ class Slam:
         """Every scan's time and pose in the map frame, with the keyframes' poses as they are now."""
         return [(s.t_s, self.keyframes[s.keyframe].pose.compose(s.offset)) for s in self._scans]
 
+
+#: A submap grows by this much beyond a scan that does not fit it (m), so that it seldom grows.
+_SUBMAP_GROWTH_M = 5.0
 
 #: Cells above this log-odds are walls for matching (ROS's occupied threshold).
 _OCCUPIED_LOGODDS = float(np.log(OCCUPIED_THRESH / (1 - OCCUPIED_THRESH)))

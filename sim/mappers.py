@@ -16,7 +16,11 @@
   revisit is then the back end's to close: with the whole map the front end
   already pulls it back when its drift lies within the search window, so
   closures had little left to mend (docs/sim.md has the figures).
-  ``graph-v2`` is the default of ``gridmerge simulate`` and ``gridmerge slam``.
+* ``graph-v3``: version 2 re-rendering its map by submaps after an
+  optimisation, as Cartographer does: each finished submap is placed by the
+  rigid motion of its keyframes instead of every keyframe being traced anew,
+  so a re-render costs a warp per submap. It changes only the back end, so it
+  has no ``scan-match`` twin.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
 (:class:`SlamWeakness`: the search window, the refinement's iterations, the
@@ -76,6 +80,7 @@ WEAKNESS_PRESETS = {
     1: (SlamWeakness(0.2, 6.0, 10, 0.65, 80), SlamWeakness(0.12, 3.0, 2, 0.5, 30)),
 }
 WEAKNESS_PRESETS[2] = WEAKNESS_PRESETS[1]  # version 2 changes the front end's map, not the weaknesses
+WEAKNESS_PRESETS[3] = WEAKNESS_PRESETS[2]  # version 3 changes how the map is rendered
 
 
 class Mapper(Protocol):
@@ -185,6 +190,10 @@ SLAM_VERSIONS: dict[int, dict] = {
 }
 #: Version 2: version 1 matching against the local map (Cartographer's local SLAM, not Hector's whole map).
 SLAM_VERSIONS[2] = {**SLAM_VERSIONS[1], "local_map": True}
+#: Version 3: version 2 re-rendering by submaps (Cartographer's), not keyframe by keyframe.
+SLAM_VERSIONS[3] = {**SLAM_VERSIONS[2], "submap_render": True}
+#: Versions that change only the back end have no ``scan-match`` id: it would be the version before.
+_BACK_END_ONLY = {3}
 
 
 def slam_config(
@@ -223,6 +232,7 @@ MAPPERS: dict[str, MapperFactory] = {
         f"{name}-v{version}": _slam_factory(f"{name}-v{version}", name == "graph", version)
         for version in SLAM_VERSIONS
         for name in ("scan-match", "graph")
+        if not (name == "scan-match" and version in _BACK_END_ONLY)
     },
 }
 DEFAULT_MAPPER = "odometry-v0"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -29,7 +30,7 @@ from mapping.scan_match import (
     refine,
     search_reference,
 )
-from mapping.slam import Slam, SlamConfig
+from mapping.slam import _OCCUPIED_LOGODDS, Slam, SlamConfig
 from sim import LaserConfig, build_space, cast_reference, make_world, sample_starts
 from tests.conftest import REPO
 
@@ -243,17 +244,22 @@ def _render_from_scratch(slam: Slam, keyframes: list) -> np.ndarray:
     return m
 
 
-def test_a_local_map_holds_the_last_finished_submap_and_the_current_one(office_scans):
-    """With ``local_map`` the front end matches against Cartographer's local map, not the whole map."""
-    start, _, _, _ = office_scans
+def _turn_on_the_spot(slam: Slam, start: Pose2, scans: int = 11):
+    """Feed ``slam`` noise-free scans turning on the spot, 30 degrees a scan (every scan a keyframe),
+    yielding each scan's index once it is in."""
     laser = LaserConfig(beams=120, fov_rad=math.radians(120), range_max_m=8.0)
     space, angles = build_space(make_world("office-v0", 0)), laser.angles()
-    cfg = SlamConfig(range_max_m=8.0, local_map=True, submap_keyframes=3, loop_closure=False)
-    slam = Slam(cfg)
-    for k in range(11):  # turning on the spot, 30 degrees a scan: every scan is a keyframe
+    for k in range(scans):
         pose = Pose2(start.x, start.y, start.yaw + math.radians(30 * k))
         ranges = cast_reference(space, pose, angles, laser)
         slam.add_scan(float(k), ranges, angles, start.inverse().compose(pose))
+        yield k
+
+
+def test_a_local_map_holds_the_last_finished_submap_and_the_current_one(office_scans):
+    """With ``local_map`` the front end matches against Cartographer's local map, not the whole map."""
+    slam = Slam(SlamConfig(range_max_m=8.0, local_map=True, submap_keyframes=3, loop_closure=False))
+    for k in _turn_on_the_spot(slam, office_scans[0]):
         n = len(slam.keyframes)
         assert n == k + 1
         expected = _render_from_scratch(slam, slam.keyframes[max(0, (n // 3 - 1) * 3) :])
@@ -287,6 +293,37 @@ def test_after_the_graph_moves_every_map_is_its_keyframes_traced_anew(monkeypatc
     run = run_simulation(dataclasses.replace(cfg, mapper="graph-v2"))
     assert run.robots[0].mapping["loop_closures"] > 0
     assert len(checked) >= 3  # measured 2026-12-17: 8 re-renders on this run
+
+
+def _walls_near(walls: np.ndarray, other: np.ndarray) -> float:
+    """The share of ``walls`` cells within one cell of an ``other`` wall cell."""
+    near = cv2.dilate(other.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return float(walls[near].sum()) / max(1, int(walls.sum()))
+
+
+def test_a_submap_render_carries_each_submap_by_its_keyframes_motion(office_scans):
+    """With ``submap_render`` (graph-v3) a re-render places each finished submap by the rigid motion of
+    its keyframes, instead of tracing them anew: moved as a whole by a known motion, the finished
+    submaps' walls land on the walls of a render from scratch, and the local map is still exact."""
+    cfg = SlamConfig(range_max_m=8.0, local_map=True, submap_keyframes=3, loop_closure=False)
+    slam = Slam(dataclasses.replace(cfg, submap_render=True))
+    for _ in _turn_on_the_spot(slam, office_scans[0]):
+        pass
+    assert len(slam.keyframes) == 11 and len(slam._submaps) == 4  # three finished, one growing
+    walls = lambda m: m > _OCCUPIED_LOGODDS  # noqa: E731
+    before = walls(_render_from_scratch(slam, slam.keyframes))
+    motion = Pose2(0.4, -0.3, math.radians(12.0))
+    for kf in slam.keyframes:
+        kf.pose = motion.compose(kf.pose)
+    slam._render()
+    for s in range(3):
+        assert np.allclose(tuple(slam._submap_motion(s)), tuple(motion), atol=1e-9), s
+    local = slam.keyframes[6:]
+    assert np.array_equal(slam._maps["local"], _render_from_scratch(slam, local))
+    want, got = walls(_render_from_scratch(slam, slam.keyframes)), walls(slam._maps["all"])
+    assert _walls_near(got, want) > 0.97 and _walls_near(want, got) > 0.97
+    # The motion is not lost in the resampling: the walls are far from where they were.
+    assert _walls_near(got[: before.shape[0], : before.shape[1]], before) < 0.5
 
 
 def test_config_is_checked():

@@ -17,7 +17,8 @@ SHORT = dict(world="office-v0", duration_s=12.0, resolution_m=0.1, noise_levels=
 
 
 def test_mapper_ids_are_checked_and_given_per_robot():
-    assert set(MAPPERS) == {"odometry-v0"} | {f"{m}-v{v}" for m in ("scan-match", "graph") for v in range(3)}
+    front_ends = {f"{m}-v{v}" for m in ("scan-match", "graph") for v in range(3)}
+    assert set(MAPPERS) == {"odometry-v0", "graph-v3"} | front_ends  # v3 changes only the back end
     with pytest.raises(ConfigError, match="unknown mapper 'graph-v9'; did you mean 'graph-v"):
         SimConfig(mapper="graph-v9")
     with pytest.raises(ConfigError, match="3 mappers for 2 robots"):
@@ -28,7 +29,7 @@ def test_mapper_ids_are_checked_and_given_per_robot():
     )
 
 
-@pytest.mark.parametrize("version", [0, 1, 2])
+@pytest.mark.parametrize("version", [0, 1, 2, 3])
 def test_weakness_grows_with_the_level(version):
     lo, mid, hi = (SlamWeakness.from_level(v, version) for v in (0.0, 0.5, 1.0))
     assert lo.search_xy_m > mid.search_xy_m > hi.search_xy_m
@@ -37,7 +38,7 @@ def test_weakness_grows_with_the_level(version):
     assert lo.loop_min_score > mid.loop_min_score > hi.loop_min_score
     assert lo.max_points >= mid.max_points >= hi.max_points
     # Level 0 is what real logs get: the algorithm as configured, the same windows for every version.
-    assert (lo.search_xy_m, lo.search_turn_deg, lo.max_points) == (0.2, 6.0, (120, 80, 80)[version])
+    assert (lo.search_xy_m, lo.search_turn_deg, lo.max_points) == (0.2, 6.0, (120, 80, 80, 80)[version])
 
 
 @pytest.mark.parametrize("mapper", sorted(MAPPERS))

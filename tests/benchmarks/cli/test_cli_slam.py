@@ -66,7 +66,7 @@ def test_a_malformed_log_line_is_exit_2_with_its_number_and_no_output(tmp_path, 
     assert code == 2 and "line 4" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
     code, _, err = run_cli(["slam", str(log), "--out", str(tmp_path / "o"), "--mapper", "graph-v9"], capsys)
-    valid = "odometry-v0, scan-match-v0, graph-v0, scan-match-v1, graph-v1, scan-match-v2, graph-v2"
+    valid = "odometry-v0, scan-match-v0, graph-v0, scan-match-v1, graph-v1, scan-match-v2, graph-v2, graph-v3"
     assert code == 2 and f"valid: {valid}" in err
 
 
