@@ -20,7 +20,8 @@
   optimisation, as Cartographer does: each finished submap is placed by the
   rigid motion of its keyframes instead of every keyframe being traced anew,
   so a re-render costs a warp per submap. It changes only the back end, so it
-  has no ``scan-match`` twin.
+  has no ``scan-match`` twin. ``graph-v3`` is the default of ``gridmerge
+  simulate`` and ``gridmerge slam``.
 
 The SLAM mappers read the noise level too: it sets the SLAM's weaknesses
 (:class:`SlamWeakness`: the search window, the refinement's iterations, the
@@ -237,7 +238,7 @@ MAPPERS: dict[str, MapperFactory] = {
 }
 DEFAULT_MAPPER = "odometry-v0"
 #: The SLAM the tools use unless told otherwise (``gridmerge simulate``, ``gridmerge slam``).
-SLAM_MAPPER = "graph-v2"
+SLAM_MAPPER = "graph-v3"
 
 
 def check_mapper(mapper_id: str) -> str:

@@ -26,7 +26,7 @@ from sim import SimConfig, run_simulation
 from sim.mappers import SLAM_MAPPER
 
 LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
-MAPPERS = ("odometry-v0", "graph-v0", "graph-v1", "graph-v2")
+MAPPERS = ("odometry-v0", "graph-v0", "graph-v1", "graph-v2", "graph-v3")
 
 
 def robot_figures(res, robot) -> dict:

@@ -12,7 +12,8 @@ glass) side by side; every world and mapper is timed in the same run.
 (about 100 x 100 m, from ``../shared/real_maps`` or ``$GRIDMERGE_REAL_MAPS``) at
 level 0.2, seed 1000060, as ``gridmerge simulate --world …/willow_garage.yaml
 --robots 8 --noise 0.2 --seed 1000060 --duration 300`` runs it, once per mapper
-(default ``odometry-v0`` and ``graph-v2``; use ``--repeat 1``: a run takes about a minute).
+(default ``odometry-v0``, ``graph-v2`` and ``graph-v3``; use ``--repeat 1``: a run takes about a
+minute).
 ``ratio`` is then the last mapper's real-time factor, against the target of 10.
 """
 
@@ -41,16 +42,16 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
     p.add_argument("--robots", default="2,4,8", help="robot counts, comma-separated")
     p.add_argument(
-        "--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v1 graph-v2)"
+        "--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v2 graph-v3)"
     )
     p.add_argument("--world", action="append", help="world ids (repeatable; default office-v0 office-v1)")
     p.add_argument("--scale", action="store_true", help="time the 8-robot willow_garage case instead")
     args = p.parse_args()
     if args.scale:
-        _scale(args.mapper or ["odometry-v0", "graph-v2"], args)
+        _scale(args.mapper or ["odometry-v0", "graph-v2", "graph-v3"], args)
         return
     laser = LaserConfig(beams=360, rate_hz=10.0)
-    mappers = args.mapper or ["odometry-v0", "graph-v1", "graph-v2"]
+    mappers = args.mapper or ["odometry-v0", "graph-v2", "graph-v3"]
     worlds = args.world or ["office-v0", "office-v1"]
     table = {w: _world_rows(w, mappers, args, laser) for w in worlds}
     first = next(iter(table[worlds[-1]][mappers[-1]].values()))

@@ -32,7 +32,7 @@ def test_slam_writes_the_map_and_one_pose_per_scan(tmp_path, capsys):
     code, out, err = run_cli(["slam", str(log), "--out", str(tmp_path / "o"), "--json"], capsys)
     assert code == 0, err
     summary = json.loads(out)
-    assert summary["scans"] == 40 and summary["mapper"] == "graph-v2" and summary["keyframes"] >= 5
+    assert summary["scans"] == 40 and summary["mapper"] == "graph-v3" and summary["keyframes"] >= 5
     rows = (tmp_path / "o" / "trajectory.csv").read_text().splitlines()
     assert rows[0] == "timestamp,x,y,yaw" and len(rows) == 41
     last = [float(v) for v in rows[-1].split(",")]
