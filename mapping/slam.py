@@ -214,6 +214,11 @@ class _Submap:
     logodds: np.ndarray
     poses: list[Pose2]
 
+    @classmethod
+    def empty(cls) -> _Submap:
+        """A submap before its first scan (which places it)."""
+        return cls((0.0, 0.0), np.zeros((0, 0), np.float32), [])
+
     def spec(self, resolution_m: float) -> GridSpec:
         return GridSpec(self.logodds.shape, resolution_m, Pose2(*self.origin_xy, 0.0))
 
@@ -241,6 +246,17 @@ class _Submap:
             self.origin_xy = (self.origin_xy[0] - left * res, self.origin_xy[1] - below * res)
             r0, r1, c0, c1 = r0 + below, r1 + below, c0 + left, c1 + left
         add_footprint(self.logodds, ScanFootprint(np.s_[r0:r1, c0:c1], footprint.free, footprint.hits))
+
+    def shrink(self, resolution_m: float) -> None:
+        """Keep only the box of the cells its scans observed: a finished submap no longer grows."""
+        rows = np.flatnonzero(self.logodds.any(axis=1))
+        cols = np.flatnonzero(self.logodds.any(axis=0))
+        if rows.size == 0:
+            self.logodds = np.zeros((0, 0), np.float32)
+            return
+        self.logodds = self.logodds[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1].copy()
+        x0, y0 = self.origin_xy
+        self.origin_xy = (x0 + cols[0] * resolution_m, y0 + rows[0] * resolution_m)
 
 
 @dataclass
@@ -370,54 +386,46 @@ class Slam:
         integration is cellwise, so the whole map starts as a copy of the old one:
         the same additions in the same order, at half the cost.
         """
-        if self.config.submap_render:
-            self._render_submaps()
-            return
         for m in self._maps.values():
             m[:] = 0.0
-        for k in range(self._old_upto):
-            self._insert(k, "old")  # may grow both maps, as inserting into both would
+        self._fill("old", 0, self._old_upto)  # may grow both maps, as inserting into both would
         self._maps["all"][:] = self._maps["old"]
-        for k in range(self._old_upto, len(self.keyframes)):
-            self._insert(k)
+        self._fill("all", self._old_upto, len(self.keyframes))
         if self.config.local_map:
             self._render_local()
 
-    def _render_submaps(self) -> None:
-        """The maps again with every finished submap placed by its keyframes' motion.
-
-        The growing submap is traced anew at its keyframes' poses, and so is the local
-        map, which the front end matches against.
-        """
+    def _fill(self, which: str, first: int, last: int) -> None:
+        """Keyframes ``[first, last)`` into one map at their poses: each traced anew or, with
+        ``submap_render`` (``first`` then starts a submap), the finished submaps placed whole by
+        their motion and the growing one traced anew."""
+        if not self.config.submap_render:
+            for k in range(first, last):
+                self._insert(k, which)
+            return
         size = self.config.submap_keyframes
-        for kf in self.keyframes:
+        done = last // size
+        for kf in self.keyframes[first : done * size]:
             self._ensure_covers(kf.pose)
-        for m in self._maps.values():
-            m[:] = 0.0
-        old, done = self._old_upto // size, len(self.keyframes) // size
-        for s in range(old):
-            self._place(s, "old")
-        self._maps["all"][:] = self._maps["old"]
-        for s in range(old, done):
-            self._place(s, "all")
-        if done < len(self._submaps):
+        for s in range(first // size, done):
+            self._place(s, which)
+        if done * size < last:
             growing = self._submaps[done]
             growing.logodds[:] = 0.0
             growing.poses.clear()
-            for k in range(done * size, len(self.keyframes)):
-                self._add_to_submap(k, self._insert(k))
-        if self.config.local_map:
-            self._render_local()
+            for k in range(done * size, last):
+                self._add_to_submap(k, self._insert(k, which))
 
     def _add_to_submap(self, k: int, footprint: ScanFootprint | None) -> None:
         """Keyframe ``k``'s scan, traced at its pose, into its submap (started by its first keyframe)."""
         s = k // self.config.submap_keyframes
         if s == len(self._submaps):
-            self._submaps.append(_Submap((0.0, 0.0), np.zeros((0, 0), np.float32), []))
+            self._submaps.append(_Submap.empty())
         sub = self._submaps[s]
         sub.poses.append(self.keyframes[k].pose)
         if footprint is not None:
             sub.add(footprint, self._spec, margin_cells=round(_SUBMAP_GROWTH_M / self.config.resolution_m))
+        if len(sub.poses) == self.config.submap_keyframes:
+            sub.shrink(self.config.resolution_m)
 
     def _submap_motion(self, s: int) -> Pose2:
         """Where submap ``s`` went since it was traced: the rigid motion that best carries the poses
@@ -428,21 +436,21 @@ class Slam:
         now = np.array([tuple(kf.pose) for kf in self.keyframes[first : first + len(before)]])
         turn = now[:, 2] - before[:, 2]
         yaw = math.atan2(float(np.sin(turn).mean()), float(np.cos(turn).mean()))
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        bx, by = before[:, :2].mean(axis=0)
-        nx, ny = now[:, :2].mean(axis=0)
-        return Pose2(float(nx - (cy * bx - sy * by)), float(ny - (sy * bx + cy * by)), yaw)
+        (bx, by), (nx, ny) = before[:, :2].mean(axis=0), now[:, :2].mean(axis=0)
+        # the turn about the traced centroid, which then goes to the centroid now
+        return Pose2(float(nx), float(ny), yaw).compose(Pose2(-float(bx), -float(by), 0.0))
 
     def _place(self, s: int, which: str) -> None:
-        """Add submap ``s``, moved by :meth:`_submap_motion`, into one of the maps (clamped as a scan is)."""
+        """Add submap ``s``, moved by :meth:`_submap_motion`, into one of the maps, clamped to the
+        log-odds limits (as a scan's update is, but once for the submap's sum)."""
         sub, spec = self._submaps[s], self._spec
         if sub.logodds.size == 0:
             return
         motion, res = self._submap_motion(s), spec.resolution_m
         h, w = sub.logodds.shape
-        corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], np.float64) * res + sub.origin_xy
-        cy, sy = math.cos(motion.yaw), math.sin(motion.yaw)
-        moved = corners @ np.array([[cy, sy], [-sy, cy]]) + motion[:2]
+        corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], np.float64)
+        corners[:, :2] = corners[:, :2] * res + sub.origin_xy
+        moved = (corners @ motion.matrix().T)[:, :2]
         lo = np.floor(spec.world_to_cell(moved.min(axis=0))).astype(int)
         hi = np.ceil(spec.world_to_cell(moved.max(axis=0))).astype(int)
         (r0, c0), (r1, c1) = np.maximum(lo, 0), np.minimum(hi, spec.shape)
@@ -592,12 +600,8 @@ class Slam:
         c = self.config
         newest_old = k - c.loop_min_gap_keyframes
         newest_old -= newest_old % c.submap_keyframes
-        if c.submap_render:
-            for s in range(self._old_upto // c.submap_keyframes, newest_old // c.submap_keyframes):
-                self._place(s, "old")
-        else:
-            for n in range(self._old_upto, newest_old):
-                self._insert(n, "old")
+        for n in range(self._old_upto, newest_old):
+            self._insert(n, "old")
         self._old_upto = max(newest_old, self._old_upto)
         if self._old_upto == 0:
             return None

@@ -227,16 +227,16 @@ def test_the_front_end_takes_rep117_ranges_and_refuses_bad_input():
         slam.add_scan(1.0, ranges, np.array([0, 1, np.inf, 2, 3.0]), Pose2(0.0, 0.0, 0.0))
 
 
-def _render_from_scratch(slam: Slam, keyframes: list) -> np.ndarray:
-    """A map of ``keyframes`` integrated one by one at their current poses, traced anew."""
+def _render_from_scratch(slam: Slam, keyframes: list, poses: list | None = None) -> np.ndarray:
+    """A map of ``keyframes`` integrated one by one at their current poses (or ``poses``), traced anew."""
     c = slam.config
     m = np.zeros(slam.spec.shape, np.float32)
-    for kf in keyframes:
+    for kf, pose in zip(keyframes, poses or [kf.pose for kf in keyframes], strict=True):
         integrate_scan_into(
             m,
             slam.spec,
             *kf.beams_to_insert(c.range_max_m),
-            kf.pose,
+            pose,
             range_min_m=c.range_min_m,
             range_max_m=c.range_max_m,
             free_limit_m=c.free_limit_m,
@@ -295,6 +295,10 @@ def test_after_the_graph_moves_every_map_is_its_keyframes_traced_anew(monkeypatc
     assert len(checked) >= 3  # measured 2026-12-17: 8 re-renders on this run
 
 
+def _walls(logodds: np.ndarray) -> np.ndarray:
+    return logodds > _OCCUPIED_LOGODDS
+
+
 def _walls_near(walls: np.ndarray, other: np.ndarray) -> float:
     """The share of ``walls`` cells within one cell of an ``other`` wall cell."""
     near = cv2.dilate(other.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
@@ -310,8 +314,7 @@ def test_a_submap_render_carries_each_submap_by_its_keyframes_motion(office_scan
     for _ in _turn_on_the_spot(slam, office_scans[0]):
         pass
     assert len(slam.keyframes) == 11 and len(slam._submaps) == 4  # three finished, one growing
-    walls = lambda m: m > _OCCUPIED_LOGODDS  # noqa: E731
-    before = walls(_render_from_scratch(slam, slam.keyframes))
+    traced = [kf.pose for kf in slam.keyframes]
     motion = Pose2(0.4, -0.3, math.radians(12.0))
     for kf in slam.keyframes:
         kf.pose = motion.compose(kf.pose)
@@ -320,10 +323,37 @@ def test_a_submap_render_carries_each_submap_by_its_keyframes_motion(office_scan
         assert np.allclose(tuple(slam._submap_motion(s)), tuple(motion), atol=1e-9), s
     local = slam.keyframes[6:]
     assert np.array_equal(slam._maps["local"], _render_from_scratch(slam, local))
-    want, got = walls(_render_from_scratch(slam, slam.keyframes)), walls(slam._maps["all"])
+    want, got = _walls(_render_from_scratch(slam, slam.keyframes)), _walls(slam._maps["all"])
     assert _walls_near(got, want) > 0.97 and _walls_near(want, got) > 0.97
     # The motion is not lost in the resampling: the walls are far from where they were.
-    assert _walls_near(got[: before.shape[0], : before.shape[1]], before) < 0.5
+    assert _walls_near(got, _walls(_render_from_scratch(slam, slam.keyframes, traced))) < 0.5
+
+
+def test_a_submap_holds_its_scans_as_traced_while_it_and_the_map_grow():
+    """A finished submap's grid, wherever it and the map grew, is its keyframes' scans traced in
+    order at the poses they were traced at, to the bit, on a run whose graph moved them since."""
+    from sim import SimConfig
+    from sim.run import Simulation
+
+    sim = Simulation(
+        SimConfig(world="warehouse-v0", noise_levels=0.3, seed=2, duration_s=90.0, mapper="graph-v3")
+    )
+    sim.reset()
+    while not sim.step():
+        pass
+    assert sim.result().robots[0].mapping["loop_closures"] > 0
+    s = sim.mappers[0].slam
+    size, res = s.config.submap_keyframes, s.spec.resolution_m
+    finished = s._submaps[: len(s.keyframes) // size]
+    assert len(finished) >= 5
+    assert max(max(map(abs, s._submap_motion(k))) for k in range(len(finished))) > 0.01  # moved
+    for k, sub in enumerate(finished):
+        want = _render_from_scratch(s, s.keyframes[k * size : (k + 1) * size], sub.poses)
+        got = np.zeros_like(want)
+        r0 = round((sub.origin_xy[1] - s.spec.origin.y) / res)
+        c0 = round((sub.origin_xy[0] - s.spec.origin.x) / res)
+        got[r0 : r0 + sub.logodds.shape[0], c0 : c0 + sub.logodds.shape[1]] = sub.logodds
+        assert np.array_equal(got, want), k
 
 
 def test_config_is_checked():
