@@ -20,7 +20,9 @@ relative poses. Keyframes come in submaps of :attr:`SlamConfig.submap_keyframes`
 every :attr:`SlamConfig.loop_every` keyframes the current scan is matched, in
 a wide window, against the older submaps near it, and a match above
 :attr:`SlamConfig.loop_min_score` becomes a robust loop-closure edge. The
-graph is then optimised and the map re-rendered from the optimised poses.
+graph is then optimised and the map re-rendered from the optimised poses: every
+keyframe traced anew or, with :attr:`SlamConfig.submap_render`, each finished
+submap placed whole by its keyframes' motion, as Cartographer places its submaps.
 
 Ranges follow ROS REP 117: NaN is no reading (ignored), ``+inf`` or a range at
 or beyond ``range_max_m`` is no return (the beam clears free space up to
