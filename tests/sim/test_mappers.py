@@ -10,7 +10,7 @@ import pytest
 
 from mapping import ConfigError, Pose2
 from sim import SimConfig, run_simulation
-from sim.mappers import MAPPERS, SlamWeakness
+from sim.mappers import MAPPERS, SLAM_MAPPER, SlamWeakness
 from sim.run import Simulation
 
 SHORT = dict(world="office-v0", duration_s=12.0, resolution_m=0.1, noise_levels=0.3, seed=2)
@@ -116,23 +116,22 @@ def test_scan_matching_earns_its_keep_and_closures_do_not_break_the_map(version,
 
 @pytest.mark.slow
 def test_loop_closure_earns_its_keep():
-    """graph-v2's front end matches against its local map only, so a revisit is the closures' to mend.
+    """The default SLAM's front end matches against its local map only, so a revisit is the
+    closures' to mend.
 
     Measured 2026-12-17 on warehouse-v1 (aisles, clutter, people), 240 s, level 0.3, seeds 0-4:
-    graph-v2 ends 0.004-0.079 m and 0.03-1.07 deg off, scan-match-v2 0.069-0.390 m and 0.63-1.96
-    deg, nearer on all 5 seeds in both; on seeds 0-11, nearer on 9 in position and 10 in heading.
-    Graph bytes differ between machines, so "most" is asked (3 of 5), not what this machine gave.
-    graph-v1 against scan-match-v1, whose front end matches against the whole map, fails it:
-    nearer on 1 seed of 5, farther on 3, tied on 1, in position and in heading.
+    scan-match-v2 ends 0.069-0.390 m and 0.63-1.96 deg off; graph-v2 0.004-0.079 m and 0.03-1.07
+    deg, nearer on all 5 seeds in both (on seeds 0-11, on 9 in position and 10 in heading); the
+    default, graph-v3, 0.045-0.194 m and 0.14-1.98 deg, nearer on 4 in both (its closures match
+    against submaps placed whole). Graph bytes differ between machines, so "most" is asked (3 of
+    5), not what this machine gave. graph-v1 against scan-match-v1, whose front end matches
+    against the whole map, fails it: nearer on 1 seed of 5, farther on 3, tied on 1, in both.
     """
     seeds = range(5)
     run = ("warehouse-v1", 240.0)
-    errs = {
-        m: [_final_errors(m, s, *run) for s in seeds] for m in ("odometry-v0", "scan-match-v2", "graph-v2")
-    }
-    assert (
-        _wins(errs, "graph-v2", "scan-match-v2", 0) >= 3 and _wins(errs, "graph-v2", "scan-match-v2", 1) >= 3
-    )
+    graph = SLAM_MAPPER
+    errs = {m: [_final_errors(m, s, *run) for s in seeds] for m in ("odometry-v0", "scan-match-v2", graph)}
+    assert _wins(errs, graph, "scan-match-v2", 0) >= 3 and _wins(errs, graph, "scan-match-v2", 1) >= 3
     assert (
         _wins(errs, "scan-match-v2", "odometry-v0", 0) >= 4
         and _wins(errs, "scan-match-v2", "odometry-v0", 1) >= 4
