@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapping.errors import ConfigError, MapValueError, unknown_name
-from mapping.geometry import warp_values
+from mapping.geometry import union_canvas, warp_values
 from mapping.grid import LOGODDS_LIMIT, OCCUPIED_THRESH, GridSpec, OccupancyGrid, Pose2
 from mapping.integrate import ScanFootprint, add_footprint, scan_footprint
 from mapping.pose_graph import Edge, optimise
@@ -449,12 +449,10 @@ class Slam:
         if sub.logodds.size == 0:
             return
         motion, res = self._submap_motion(s), spec.resolution_m
-        h, w = sub.logodds.shape
-        corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], np.float64)
-        corners[:, :2] = corners[:, :2] * res + sub.origin_xy
-        moved = (corners @ motion.matrix().T)[:, :2]
-        lo = np.floor(spec.world_to_cell(moved.min(axis=0))).astype(int)
-        hi = np.ceil(spec.world_to_cell(moved.max(axis=0))).astype(int)
+        box = union_canvas([sub.spec(res)], [motion], resolution_m=res)  # where it lands, in metres
+        corner = np.array(box.origin[:2])
+        lo = np.floor(spec.world_to_cell(corner)).astype(int)
+        hi = np.ceil(spec.world_to_cell(corner + np.array(box.shape[::-1]) * res)).astype(int)
         (r0, c0), (r1, c1) = np.maximum(lo, 0), np.minimum(hi, spec.shape)
         if r0 >= r1 or c0 >= c1:
             return

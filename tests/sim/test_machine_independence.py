@@ -29,7 +29,14 @@ from mapping.slam import Slam
 from sim import SimConfig, run_simulation
 
 renders, render = [], Slam._render
-Slam._render = lambda slam: (renders.append(1), render(slam))[1]  # counted: re-renders must be tested too
+
+
+def counted_render(slam):  # re-renders are counted: a run must have some to test them
+    renders.append(1)
+    render(slam)
+
+
+Slam._render = counted_render
 world, mapper, seed = sys.argv[1], sys.argv[2], int(sys.argv[3])
 res = run_simulation(SimConfig(world=world, robot_count=2, noise_levels=0.3, seed=seed, duration_s=40.0,
                                mapper=mapper))
