@@ -35,6 +35,8 @@ REAL_MAPS = Path(  # ../shared/real_maps beside the repository, as the tests rea
     os.environ.get("GRIDMERGE_REAL_MAPS", Path(__file__).resolve().parents[2].parent / "shared" / "real_maps")
 )
 SCALE_WORLD = REAL_MAPS / "willow_garage" / "willow_garage.yaml"
+#: The mappers timed unless ``--mapper`` says otherwise: the baseline, the last default and the default.
+DEFAULT_MAPPERS = ("odometry-v0", "graph-v2", "graph-v3")
 
 
 def main() -> None:
@@ -42,16 +44,16 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
     p.add_argument("--robots", default="2,4,8", help="robot counts, comma-separated")
     p.add_argument(
-        "--mapper", action="append", help="mapper ids (repeatable; default odometry-v0 graph-v2 graph-v3)"
+        "--mapper", action="append", help=f"mapper ids (repeatable; default {' '.join(DEFAULT_MAPPERS)})"
     )
     p.add_argument("--world", action="append", help="world ids (repeatable; default office-v0 office-v1)")
     p.add_argument("--scale", action="store_true", help="time the 8-robot willow_garage case instead")
     args = p.parse_args()
     if args.scale:
-        _scale(args.mapper or ["odometry-v0", "graph-v2", "graph-v3"], args)
+        _scale(args.mapper or list(DEFAULT_MAPPERS), args)
         return
     laser = LaserConfig(beams=360, rate_hz=10.0)
-    mappers = args.mapper or ["odometry-v0", "graph-v2", "graph-v3"]
+    mappers = args.mapper or list(DEFAULT_MAPPERS)
     worlds = args.world or ["office-v0", "office-v1"]
     table = {w: _world_rows(w, mappers, args, laser) for w in worlds}
     first = next(iter(table[worlds[-1]][mappers[-1]].values()))
